@@ -1,0 +1,88 @@
+"""Global stiffness and mass assembly (vectorized, node-pair blocks).
+
+Every tet contributes 16 node-pair 3x3 blocks.  The sparsity pattern over node pairs is found
+once (sort + unique), blocks are summed with bincount, and the result is built as a BSR matrix
+with 3x3 blocks and converted to CSR; this is several times faster than COO -> CSR over 144
+scalar entries per tet.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from .element import element_mass_weights, element_stiffness, shape_gradients
+
+
+@dataclass(frozen=True)
+class PairPattern:
+    """Node-pair sparsity: for each of the n_tets*16 (a, b) pairs, its slot in the block list."""
+
+    n_nodes: int
+    slot: np.ndarray      # (n_tets*16,) int64 index into the unique pair list
+    indptr: np.ndarray    # (n_nodes+1,) BSR row pointers
+    indices: np.ndarray   # (n_pairs,) BSR block column indices
+
+
+def pair_pattern(tets: np.ndarray, n_nodes: int) -> PairPattern:
+    """Unique node pairs of the mesh, as a BSR pattern with 3x3 blocks."""
+    rows = np.repeat(tets, 4, axis=1).ravel()   # (n_tets*16,) a
+    cols = np.tile(tets, (1, 4)).ravel()        # (n_tets*16,) b
+    key = rows.astype(np.int64) * n_nodes + cols
+    uniq, slot = np.unique(key, return_inverse=True)
+    urow = uniq // n_nodes
+    indptr = np.zeros(n_nodes + 1, dtype=np.int64)
+    np.cumsum(np.bincount(urow, minlength=n_nodes), out=indptr[1:])
+    return PairPattern(n_nodes, slot.ravel(), indptr, (uniq % n_nodes).astype(np.int64))
+
+
+def _blocks_to_csr(pat: PairPattern, blocks: np.ndarray) -> sp.csr_matrix:
+    """Sum (n_tets*16, 3, 3) blocks into their pair slots; return the (3n, 3n) CSR matrix."""
+    n_pairs = len(pat.indices)
+    flat = blocks.reshape(len(pat.slot), 9)
+    data = np.empty((n_pairs, 9))
+    for c in range(9):
+        data[:, c] = np.bincount(pat.slot, weights=flat[:, c], minlength=n_pairs)
+    n = 3 * pat.n_nodes
+    A = sp.bsr_matrix((data.reshape(n_pairs, 3, 3), pat.indices, pat.indptr), shape=(n, n))
+    return A.tocsr()
+
+
+def assemble_stiffness(nodes: np.ndarray, tets: np.ndarray, young: np.ndarray, poisson: np.ndarray,
+                       pattern: PairPattern | None = None) -> sp.csr_matrix:
+    """Global stiffness K (3n, 3n) CSR, node-major DOFs (x0, y0, z0, x1, ...)."""
+    pat = pattern or pair_pattern(tets, len(nodes))
+    vol, G = shape_gradients(nodes, tets)
+    young = np.broadcast_to(np.asarray(young, float), vol.shape)
+    poisson = np.broadcast_to(np.asarray(poisson, float), vol.shape)
+    # Process in chunks to bound the (chunk, 4, 4, 3, 3) temporaries.
+    blocks = np.empty((len(tets), 4, 4, 3, 3))
+    step = 50_000
+    for s in range(0, len(tets), step):
+        e = slice(s, s + step)
+        blocks[e] = element_stiffness(vol[e], G[e], young[e], poisson[e])
+    return _blocks_to_csr(pat, blocks)
+
+
+def assemble_mass(nodes: np.ndarray, tets: np.ndarray, density: np.ndarray, rule: str = "consistent",
+                  pattern: PairPattern | None = None) -> sp.csr_matrix:
+    """Global mass M (3n, 3n) CSR for the given rule ('consistent', 'lumped', 'onepoint')."""
+    from .element import tet_volumes
+
+    w = element_mass_weights(rule)
+    vol = tet_volumes(nodes, tets)
+    rv = np.broadcast_to(np.asarray(density, float), vol.shape) * vol
+    if rule == "lumped":
+        diag = np.bincount(tets.ravel(), weights=np.repeat(rv / 4.0, 4), minlength=len(nodes))
+        return sp.diags(np.repeat(diag, 3)).tocsr()
+    pat = pattern or pair_pattern(tets, len(nodes))
+    coef = rv[:, None, None] * w[None]  # (n_tets, 4, 4)
+    blocks = coef[..., None, None] * np.eye(3)
+    return _blocks_to_csr(pat, blocks)
+
+
+def reduce_dofs(A: sp.spmatrix, free_dofs: np.ndarray) -> sp.csr_matrix:
+    """Rows and columns `free_dofs` of A: the system with fixed DOFs removed."""
+    A = sp.csr_matrix(A)
+    return A[free_dofs][:, free_dofs].tocsr()
