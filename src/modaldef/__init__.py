@@ -16,7 +16,7 @@ from .model import FORMAT_VERSION, ModalModel, load
 
 
 def precompute(*args, **kwargs) -> ModalModel:
-    """Mesh in, modal model out; see :func:`modaldef.precompute.precompute` for the options."""
+    """Mesh in, modal model out; see :func:`modaldef.pipeline.precompute` for the options."""
     from .pipeline import precompute as _precompute
 
     return _precompute(*args, **kwargs)

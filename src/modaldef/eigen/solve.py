@@ -52,7 +52,7 @@ def estimate_shift(K: sp.spmatrix, M: sp.spmatrix) -> float:
 
 
 def solve_modes(K: sp.spmatrix, M: sp.spmatrix, n_modes: int, *, rigid_basis: np.ndarray | None = None,
-                sigma: float | None = None, tol: float = 1e-12) -> EigenResult:
+                sigma: float | None = None, tol: float = 1e-12, progress=None) -> EigenResult:
     """Lowest `n_modes` elastic eigenpairs of K w = lambda M w (K, M: (n, n) sparse SPD/PSD).
 
     rigid_basis: (n, r) M-orthonormal basis of the null space of K (free bodies), projected out.

@@ -1,0 +1,75 @@
+"""Pictures of mode shapes and the spectrum (matplotlib, offscreen)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+
+def _axes_equal(ax, pts):
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    c, r = (lo + hi) / 2, (hi - lo).max() / 2 or 1.0
+    ax.set_xlim(c[0] - r, c[0] + r)
+    ax.set_ylim(c[1] - r, c[1] + r)
+    ax.set_zlim(c[2] - r, c[2] + r)
+    ax.set_box_aspect((1, 1, 1))
+
+
+def mode_displacement(model, i: int, scale: float = 0.15) -> np.ndarray:
+    """Render-vertex displacement (n_render_vertices, 3) of mode i, largest = scale * object size."""
+    U = model.render_matrix()
+    d = (U @ model.modes[:, i]).reshape(-1, 3)
+    size = np.ptp(model.render_vertices, axis=0).max()
+    amp = np.linalg.norm(d, axis=1).max()
+    return d * (scale * size / amp if amp > 0 else 0.0)
+
+
+def write_mode_pictures(model, out_dir: str | Path, n: int = 6, scale: float = 0.15) -> list[Path]:
+    """mode_XX.png for the first n elastic modes and spectrum.png; returns the paths written."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    faces = model.render_faces
+    rest = model.render_vertices
+    light = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    for i in range(min(n, model.n_modes)):
+        d = mode_displacement(model, i, scale)
+        p = rest + d
+        tri = p[faces]
+        nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-30)
+        mag = np.linalg.norm(d, axis=1)[faces].mean(axis=1)
+        base = plt.cm.viridis(mag / (mag.max() or 1.0))[:, :3]
+        shade = 0.45 + 0.55 * np.abs(nrm @ light)
+        fig = plt.figure(figsize=(5, 5), dpi=110)
+        ax = fig.add_subplot(projection="3d")
+        ax.add_collection3d(Poly3DCollection(tri, facecolors=base * shade[:, None], edgecolors="none"))
+        _axes_equal(ax, np.concatenate([rest, p]))
+        ax.set_axis_off()
+        ax.set_title(f"mode {i + 1}: {model.frequencies_hz[i]:.4g} Hz")
+        path = out / f"mode_{i + 1:02d}.png"
+        fig.savefig(path, bbox_inches="tight")
+        plt.close(fig)
+        written.append(path)
+    fig, ax = plt.subplots(figsize=(6, 3.2), dpi=110)
+    f = model.frequencies_hz
+    ax.stem(np.arange(1, len(f) + 1), f, basefmt=" ", label="kept")
+    culled = model.meta.get("culling", {}).get("culled", [])
+    if culled:
+        ax.plot([c["index"] + 1 for c in culled], [c["frequency_hz"] for c in culled], "rx", label="culled")
+    ax.set_xlabel("mode")
+    ax.set_ylabel("frequency [Hz]")
+    ax.set_title(f"spectrum: {model.n_modes} elastic modes")
+    ax.legend(loc="upper left")
+    fig.tight_layout()
+    path = out / "spectrum.png"
+    fig.savefig(path)
+    plt.close(fig)
+    written.append(path)
+    return written
