@@ -255,6 +255,10 @@ def precompute(source, *, young: float = DEFAULTS["young"], poisson: float = DEF
     with prog.stage("culling"):
         keep, record = cull_modes(lam, W, min_resolution=opts["min_resolution"], max_force=opts["max_force"],
                                   fps=opts["fps"], damping=opts["damping"], cap=opts["modes"])
+        if len(keep) == 0:
+            reasons = sorted({c["reason"] for c in record})
+            raise OptionError(f"all {len(lam)} modes were culled ({', '.join(reasons)}): relax --min-resolution, "
+                              "--max-force or --fps (0 / unset disables a criterion)")
         lam, W, resid = lam[keep], W[:, keep], res.residuals[keep]
 
     with prog.stage("rigid-body parameters"):
