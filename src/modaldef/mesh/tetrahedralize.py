@@ -20,6 +20,11 @@ fTetWild is multi-threaded and not deterministic: tet counts vary by a few % bet
 from __future__ import annotations
 
 import math
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
 import warnings
 
 import numpy as np
@@ -61,20 +66,28 @@ def edge_length_for(volume: float, n_tets: float) -> float:
 
 
 def _run_ftetwild(vertices, faces, edge: float, epsilon: float) -> tuple[np.ndarray, np.ndarray]:
+    """fTetWild in a child process (it can abort on odd input, and writes scratch files to its cwd)."""
     try:
-        import pytetwild
+        import pytetwild  # noqa: F401
     except ImportError:
         raise ModaldefError("tetrahedralizing a surface needs fTetWild: pip install pytetwild==0.2.3 "
                             "(or use --embed)") from None
+    scratch = tempfile.mkdtemp(prefix="modaldef-ftetwild-")
     try:
-        nodes, tets = pytetwild.tetrahedralize(vertices, faces.astype(np.int32), edge_length_abs=float(edge),
-                                               epsilon=float(epsilon), quiet=True)
-    except MemoryError:
-        raise MeshError("fTetWild ran out of memory: ask for fewer tets (--max-tets) or use --embed") from None
-    except Exception as exc:
-        reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:160]
-        raise MeshError(f"fTetWild failed ({reason}): repair the surface or use --embed") from None
-    return np.asarray(nodes, dtype=np.float64), np.asarray(tets, dtype=np.int64).reshape(-1, 4)
+        src, dst = os.path.join(scratch, "in.npz"), os.path.join(scratch, "out.npz")
+        np.savez(src, vertices=np.asarray(vertices, np.float64), faces=np.asarray(faces, np.int64))
+        proc = subprocess.run([sys.executable, "-m", "modaldef.mesh._ftetwild_worker", src, dst, repr(float(edge)),
+                               repr(float(epsilon))], cwd=scratch, capture_output=True, text=True)
+        if proc.returncode != 0 or not os.path.exists(dst):
+            tail = (proc.stderr.strip().splitlines() or [""])[-1][:160]
+            if "MemoryError" in proc.stderr or "bad_alloc" in proc.stderr:
+                raise MeshError("fTetWild ran out of memory: ask for fewer tets (--max-tets) or use --embed")
+            how = f"crashed (signal {-proc.returncode})" if proc.returncode < 0 else f"failed ({tail or 'no output'})"
+            raise MeshError(f"fTetWild {how} on this surface: repair the surface or use --embed")
+        with np.load(dst, allow_pickle=False) as d:
+            return d["nodes"], d["tets"]
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
 
 
 def tetrahedralize(surface: SurfaceMesh, *, max_tets: int | None = None,
