@@ -13,6 +13,7 @@ __version__ = "0.1.0"
 
 from .errors import MeshError, ModaldefError, ModaldefWarning, ModelFileError, OptionError
 from .model import FORMAT_VERSION, ModalModel, load
+from .scene import Scene
 
 
 def precompute(*args, **kwargs) -> ModalModel:
@@ -22,5 +23,5 @@ def precompute(*args, **kwargs) -> ModalModel:
     return _precompute(*args, **kwargs)
 
 
-__all__ = ["precompute", "load", "ModalModel", "FORMAT_VERSION", "ModaldefError", "MeshError",
+__all__ = ["precompute", "load", "ModalModel", "Scene", "FORMAT_VERSION", "ModaldefError", "MeshError",
            "OptionError", "ModelFileError", "ModaldefWarning", "__version__"]

@@ -1,0 +1,53 @@
+"""`modaldef simulate SCENE -o OUT`: run a free-body scene file to an .npz of arrays or an .mp4 video."""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from ..errors import OptionError
+
+
+def add_parser(sub) -> argparse.ArgumentParser:
+    p = sub.add_parser("simulate", help="run a scene file (free bodies, ground, joints) to .npz or .mp4",
+                       description="Run a scene (TOML; see docs/scenes.md) and write the result: .npz "
+                                   "(arrays per frame) or .mp4 (rendered offscreen).")
+    p.add_argument("scene", help="scene file (.toml)")
+    p.add_argument("-o", "--output", required=True, help="output file: .npz or .mp4")
+    p.add_argument("--duration", type=float, default=None, help="override the scene's duration [s]")
+    p.add_argument("--fps", type=float, default=None, help="override the scene's output frame rate")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def run(args) -> int:
+    from ..scene import Scene
+
+    out = Path(args.output)
+    if out.suffix.lower() not in (".npz", ".mp4"):
+        raise OptionError(f"-o/--output must end in .npz or .mp4, got '{out}'")
+    if args.duration is not None and not args.duration >= 0:
+        raise OptionError(f"--duration must be >= 0, got {args.duration}")
+    if args.fps is not None and not args.fps > 0:
+        raise OptionError(f"--fps must be > 0, got {args.fps}")
+    t0 = time.perf_counter()
+    scene = Scene.from_toml(args.scene)
+    t1 = time.perf_counter()
+    rec = scene.run(duration=args.duration, fps=args.fps, progress=not args.no_progress)
+    t2 = time.perf_counter()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if out.suffix.lower() == ".npz":
+        from ..export.video import save_npz
+
+        save_npz(out, rec)
+    else:
+        from ..export.video import write_video
+
+        write_video(out, rec, scene.spec, progress=not args.no_progress)
+    t3 = time.perf_counter()
+    steps = scene.n_steps
+    print(f"{args.scene}: {scene.n_bodies} bodies, {steps} steps in {t2 - t1:.2f} s "
+          f"({steps / max(t2 - t1, 1e-9):.0f} steps/s; setup {t1 - t0:.2f} s); wrote {out} "
+          f"({len(rec['time'])} frames, {t3 - t2:.2f} s)", file=sys.stderr)
+    return 0

@@ -1,0 +1,225 @@
+"""Constraint rows and their linear response (paper eq. 21, DESIGN.md section 6).
+
+A row is a scalar c = d . (p_a - p_b) between a point of body a and a point of body b (or a fixed
+world point), d a world direction: a contact normal or tangent, or one axis of a ball joint.
+A multiplier lambda on the row is a force (or an impulse) +lambda d at p_a and -lambda d at p_b.
+On a body, a row with lever arm r = R p_l and modal basis B_p at its point has the generalized
+Jacobian j = [d, r x d, B_p^T R^T d] over (translation, rotation, modes), and a generalized force
+(F, tau, g) = sum_rows j lambda.  The response of the rows to multipliers is K lambda with
+
+    K = sum_bodies J diag(c_t / m I_3, c_r R I^-1 R^T, c_m) J^T,
+
+(c_t, c_r, c_m) = (1, 1, 1) for impulses (velocity change), (h, h, H) for forces held over a step h
+(velocity at its end) and (h^2/2, h^2/2, G) (position at its end), with the modal hold gains G, H of
+the exact transition.  K is symmetric positive semi-definite: the contact problems are convex.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..rigid.state import BodySet, State
+from ..rigid import quaternion as quat
+
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross products of (n, 3) arrays (np.cross is slow for small batches)."""
+    a = np.asarray(a, float)
+    b = np.asarray(b, float)
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
+
+
+@dataclass
+class Rows:
+    """n rows: body_a/body_b (n,) (-1: world), pts_*/w_* (n, 3) points as weighted body points,
+    world_b (n, 3) world anchor of a world side, direction (n, 3), lower/upper (n,) multiplier bounds."""
+
+    body_a: np.ndarray
+    pts_a: np.ndarray
+    w_a: np.ndarray
+    body_b: np.ndarray
+    pts_b: np.ndarray
+    w_b: np.ndarray
+    world_b: np.ndarray
+    direction: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.body_a.shape[0])
+
+    @staticmethod
+    def concatenate(parts) -> "Rows":
+        parts = [p for p in parts if p is not None and len(p)]
+        if not parts:
+            return empty_rows()
+        return Rows(*(np.concatenate([getattr(p, f) for p in parts]) for f in _FIELDS))
+
+    def take(self, idx) -> "Rows":
+        return Rows(*(getattr(self, f)[idx] for f in _FIELDS))
+
+
+_FIELDS = ("body_a", "pts_a", "w_a", "body_b", "pts_b", "w_b", "world_b", "direction", "lower", "upper")
+
+
+def empty_rows() -> Rows:
+    zi, z3, z3i = np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3), np.int64)
+    return Rows(zi, z3i, z3, zi.copy(), z3i.copy(), z3.copy(), z3.copy(), z3.copy(), np.zeros(0), np.zeros(0))
+
+
+def tangent_basis(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit tangents (m, 3) each, orthogonal to unit normals n (m, 3)."""
+    a = np.where(np.abs(n[:, :1]) < 0.9, np.array([[1.0, 0, 0]]), np.array([[0, 1.0, 0]]))
+    t1 = _cross(n, a)
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    return t1, _cross(n, t1)
+
+
+def contact_rows(contacts, directions: np.ndarray | None = None, lower: float = 0.0) -> Rows:
+    """Rows along contact normals (or along `directions` (m, 3)), multipliers in [lower, inf)."""
+    d = contacts.normal if directions is None else directions
+    m = len(contacts)
+    return Rows(contacts.body_a, contacts.pts_a, contacts.w_a, contacts.body_b, contacts.pts_b,
+                contacts.w_b, contacts.world_b, d, np.full(m, lower), np.full(m, np.inf))
+
+
+@dataclass
+class Linearization:
+    """Per-body Jacobian blocks of a row set at one state.
+
+    entries[b] = (rows (e,), sign (e,), Jt (e, 3), Jr (e, 3), Jm (e, n_modes_b)) for each body b that
+    a row touches; Iw (n_bodies, 3, 3) world inverse inertias.
+    """
+
+    n_rows: int
+    entries: dict
+    Iw: np.ndarray
+
+
+def _side_points(bodies: BodySet, b: int, pts: np.ndarray, w: np.ndarray, z: np.ndarray):
+    body = bodies.bodies[b]
+    X = np.einsum("ej,ejk->ek", w, body.point_rest[pts])
+    Bp = np.einsum("ej,ejkl->ekl", w, body.point_basis[pts])
+    return X + Bp @ z, Bp
+
+
+def linearize(bodies: BodySet, state: State, rows: Rows, R: np.ndarray | None = None) -> Linearization:
+    """Jacobian blocks of `rows` at `state` (lever arms at the deformed points)."""
+    R = quat.to_matrix(state.orientation) if R is None else R
+    entries = {}
+    for side in (0, 1):
+        body_ids = rows.body_a if side == 0 else rows.body_b
+        pts = rows.pts_a if side == 0 else rows.pts_b
+        w = rows.w_a if side == 0 else rows.w_b
+        sign = 1.0 if side == 0 else -1.0
+        for b in np.unique(body_ids):
+            if b < 0:
+                continue
+            b = int(b)
+            sel = np.nonzero(body_ids == b)[0]
+            z = state.modal[0, bodies.modes_of(b)]
+            pl, Bp = _side_points(bodies, b, pts[sel], w[sel], z)
+            d = sign * rows.direction[sel]
+            r = pl @ R[b].T
+            Jt, Jr = d, _cross(r, d)
+            Jm = np.einsum("eik,ei->ek", Bp, d @ R[b])
+            if b in entries:
+                e = entries[b]
+                entries[b] = (np.concatenate([e[0], sel]), None, np.concatenate([e[2], Jt]),
+                              np.concatenate([e[3], Jr]), np.concatenate([e[4], Jm]))
+            else:
+                entries[b] = (sel, None, Jt, Jr, Jm)
+    return Linearization(len(rows), entries, bodies.world_inertia_inv(R))
+
+
+def response(bodies: BodySet, lin: Linearization, c_t: float, c_r: float, c_m: np.ndarray | float) -> np.ndarray:
+    """K (n_rows, n_rows): row response to unit multipliers (see the module docstring)."""
+    K = np.zeros((lin.n_rows, lin.n_rows))
+    for b, (sel, _, Jt, Jr, Jm) in lin.entries.items():
+        gm = c_m[bodies.modes_of(b)] if isinstance(c_m, np.ndarray) else c_m
+        Kb = (c_t / bodies.mass[b]) * (Jt @ Jt.T) + c_r * (Jr @ lin.Iw[b] @ Jr.T) + (Jm * gm) @ Jm.T
+        K[np.ix_(sel, sel)] += Kb  # a body meets each row at most once
+    return K
+
+
+def generalized(bodies: BodySet, lin: Linearization, lam: np.ndarray, n_modes: int):
+    """(F (n_bodies, 3), tau (n_bodies, 3), g (n_modes_total,)) of multipliers lam (n_rows,)."""
+    B = bodies.n_bodies
+    F, tau, g = np.zeros((B, 3)), np.zeros((B, 3)), np.zeros(n_modes)
+    for b, (sel, _, Jt, Jr, Jm) in lin.entries.items():
+        l = lam[sel]
+        F[b] = l @ Jt
+        tau[b] = l @ Jr
+        g[bodies.modes_of(b)] = l @ Jm
+    return F, tau, g
+
+
+def row_values(bodies: BodySet, state: State, rows: Rows, R: np.ndarray | None = None) -> np.ndarray:
+    """(n_rows,) d . (p_a - p_b) at `state` for the rows' material points (directions fixed)."""
+    R = quat.to_matrix(state.orientation) if R is None else R
+    pa = _world(bodies, state, R, rows.body_a, rows.pts_a, rows.w_a, rows.world_b)
+    pb = _world(bodies, state, R, rows.body_b, rows.pts_b, rows.w_b, rows.world_b)
+    return np.einsum("ij,ij->i", rows.direction, pa - pb)
+
+
+def row_velocities(bodies: BodySet, state: State, rows: Rows, R: np.ndarray | None = None) -> np.ndarray:
+    """(n_rows,) d . (v_a - v_b) at `state` (paper eq. 19 at each point)."""
+    R = quat.to_matrix(state.orientation) if R is None else R
+    w = bodies.angular_velocity(state, R)
+    va = _world_vel(bodies, state, R, w, rows.body_a, rows.pts_a, rows.w_a)
+    vb = _world_vel(bodies, state, R, w, rows.body_b, rows.pts_b, rows.w_b)
+    return np.einsum("ij,ij->i", rows.direction, va - vb)
+
+
+def _world(bodies, state, R, body_ids, pts, w, world):
+    out = np.array(world, float, copy=True)
+    for b in np.unique(body_ids):
+        if b < 0:
+            continue
+        b = int(b)
+        sel = body_ids == b
+        pl, _ = _side_points(bodies, b, pts[sel], w[sel], state.modal[0, bodies.modes_of(b)])
+        out[sel] = pl @ R[b].T + state.position[b]
+    return out
+
+
+def _world_vel(bodies, state, R, omega, body_ids, pts, w):
+    out = np.zeros((len(body_ids), 3))
+    for b in np.unique(body_ids):
+        if b < 0:
+            continue
+        b = int(b)
+        sel = body_ids == b
+        s = bodies.modes_of(b)
+        pl, Bp = _side_points(bodies, b, pts[sel], w[sel], state.modal[0, s])
+        r = pl @ R[b].T
+        out[sel] = state.velocity[b] + _cross(omega[b], r) + (Bp @ state.modal[1, s]) @ R[b].T
+    return out
+
+
+def apply_impulse(bodies: BodySet, state: State, lin: Linearization, lam: np.ndarray) -> State:
+    """A copy of `state` with row impulses lam (n_rows,) applied (v, L and z' change at once)."""
+    F, tau, g = generalized(bodies, lin, lam, state.modal.shape[1])
+    out = state.copy()
+    out.velocity += F / bodies.mass[:, None]
+    out.angular_momentum += tau
+    out.modal[1] += g
+    return out
+
+
+def response_times(bodies: BodySet, lin: Linearization, lam: np.ndarray, c_t: float, c_r: float,
+                   c_m: np.ndarray | float) -> np.ndarray:
+    """K lam (n_rows,) without forming K (for many rows)."""
+    out = np.zeros(lin.n_rows)
+    for b, (sel, _, Jt, Jr, Jm) in lin.entries.items():
+        l = lam[sel]
+        gm = c_m[bodies.modes_of(b)] if isinstance(c_m, np.ndarray) else c_m
+        F, tau, g = l @ Jt, l @ Jr, l @ Jm
+        out[sel] += Jt @ (c_t / bodies.mass[b] * F) + Jr @ (c_r * lin.Iw[b] @ tau) + Jm @ (gm * g)
+    return out

@@ -1,0 +1,188 @@
+"""Scene results to files: the .npz of arrays, and an .mp4 rendered offscreen.
+
+The renderer is a small painter's-algorithm rasterizer on matplotlib's Agg canvas: perspective
+camera that frames the whole run (or the scene's [camera]), Lambert shading with a key and a fill
+light, a checkered ground with soft contact shadows, back faces culled.  Frames go to H.264 through
+imageio-ffmpeg (which ships its own ffmpeg).
+"""
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ModaldefError
+
+PALETTE = np.array([[0.85, 0.42, 0.30], [0.30, 0.55, 0.85], [0.45, 0.75, 0.40], [0.90, 0.75, 0.30],
+                    [0.65, 0.45, 0.80], [0.35, 0.75, 0.75]])
+
+
+def save_npz(path, rec: dict) -> Path:
+    """Write the arrays atomically as an .npz readable with allow_pickle=False."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=".modaldef-", suffix=".npz", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez_compressed(fh, **{k: np.asarray(v) for k, v in rec.items()})
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def _camera(rec: dict, spec: dict):
+    """(eye, target, up, fov) framing every body over the whole run."""
+    cam = spec.get("camera", {}) if spec else {}
+    up = np.array(cam.get("up") or (-np.asarray(spec.get("gravity", [0, 0, -1])) if spec else [0, 0, 1]), float)
+    if np.linalg.norm(up) == 0:
+        up = np.array([0, 0, 1.0])
+    up /= np.linalg.norm(up)
+    n_bodies = len(rec["body_masses"])
+    pts = np.concatenate([rec[f"vertices_{b}"].reshape(-1, 3) for b in range(n_bodies)])
+    lo, hi = np.percentile(pts, 1, axis=0), np.percentile(pts, 99, axis=0)
+    target = np.array(cam["target"], float) if cam.get("target") else 0.5 * (lo + hi)
+    fov = float(cam.get("fov") or 40.0)
+    if cam.get("position"):
+        eye = np.array(cam["position"], float)
+    else:
+        radius = 0.5 * np.linalg.norm(hi - lo) + 1e-3
+        side = np.cross(up, [1.0, 0, 0]) if abs(up[0]) < 0.9 else np.cross(up, [0, 1.0, 0])
+        side /= np.linalg.norm(side)
+        fwd = np.cross(side, up)
+        view = -0.75 * fwd + 0.45 * side + 0.45 * up
+        view /= np.linalg.norm(view)
+        eye = target + view * radius / np.tan(np.radians(fov) / 2) * 1.15
+    return eye, target, up, fov
+
+
+def _project(P, eye, target, up, fov, w, h):
+    f = target - eye
+    f /= np.linalg.norm(f)
+    s = np.cross(f, up)
+    s /= np.linalg.norm(s)
+    u = np.cross(s, f)
+    rel = P - eye
+    x, y, z = rel @ s, rel @ u, rel @ f
+    k = 0.5 * h / np.tan(np.radians(fov) / 2)
+    zz = np.maximum(z, 1e-6)
+    return np.stack([w / 2 + k * x / zz, h / 2 + k * y / zz], axis=-1), z
+
+
+def render_frame(rec: dict, i: int, spec: dict, size=(640, 480), camera=None, fig=None):
+    """One frame as an (height, width, 3) uint8 image."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    from matplotlib.collections import PolyCollection
+    from matplotlib.figure import Figure
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    w, h = size
+    eye, target, up, fov = camera or _camera(rec, spec)
+    if fig is None:
+        fig = Figure(figsize=(w / 100, h / 100), dpi=100)
+        FigureCanvasAgg(fig)
+    fig.clear()
+    ax = fig.add_axes([0, 0, 1, 1])
+    ax.set_xlim(0, w)
+    ax.set_ylim(0, h)
+    ax.axis("off")
+    fig.set_facecolor((0.80, 0.86, 0.93))
+    light = up * 0.8 + np.cross(up, target - eye) * 0.3 + (eye - target) / np.linalg.norm(eye - target) * 0.4
+    light /= np.linalg.norm(light)
+    n_bodies = len(rec["body_masses"])
+    bodies = [(rec[f"vertices_{b}"][i], rec[f"faces_{b}"]) for b in range(n_bodies)]
+    extent = max(np.linalg.norm(eye - target), 1e-3)
+    # ground: a checkerboard around the target's foot on each plane
+    for gp, gn in zip(rec.get("ground_points", []), rec.get("ground_normals", [])):
+        gn = gn / np.linalg.norm(gn)
+        foot = target - np.dot(target - gp, gn) * gn
+        a = np.cross(gn, [1.0, 0, 0]) if abs(gn[0]) < 0.9 else np.cross(gn, [0, 1.0, 0])
+        a /= np.linalg.norm(a)
+        b = np.cross(gn, a)
+        n_tiles, cell = 24, 2.5 * extent / 24
+        ii, jj = np.meshgrid(np.arange(-n_tiles // 2, n_tiles // 2), np.arange(-n_tiles // 2, n_tiles // 2))
+        ii, jj = ii.ravel(), jj.ravel()
+        corners = np.stack([foot + (ii + di)[:, None] * cell * a + (jj + dj)[:, None] * cell * b
+                            for di, dj in ((0, 0), (1, 0), (1, 1), (0, 1))], axis=1)
+        xy, z = _project(corners.reshape(-1, 3), eye, target, up, fov, w, h)
+        xy, z = xy.reshape(-1, 4, 2), z.reshape(-1, 4)
+        keep = np.all(z > 1e-3, axis=1)
+        order = np.argsort(-z.mean(axis=1)[keep])
+        shade = np.where((ii + jj) % 2 == 0, 0.92, 0.80)[keep][order]
+        fade = np.clip(1.2 - np.linalg.norm(corners.mean(axis=1) - foot, axis=1)[keep][order] / (1.25 * extent), 0.25, 1)
+        col = (shade * fade + (1 - fade) * 0.86)[:, None] * np.array([1.0, 1.0, 0.97])
+        ax.add_collection(PolyCollection(xy[keep][order], facecolors=col, edgecolors="none", antialiased=False))
+        if spec is None or spec.get("video", {}).get("shadows", True):
+            for V, F in bodies:
+                d = (V - gp) @ gn
+                flat = V - d[:, None] * gn
+                sxy, sz = _project(flat[F].reshape(-1, 3), eye, target, up, fov, w, h)
+                height = np.clip(d[F].mean(axis=1), 0, None)
+                alpha = np.clip(0.45 * (1 - height / (0.5 * extent)), 0.05, 0.45)
+                colors = np.zeros((len(F), 4))
+                colors[:, 3] = alpha
+                ax.add_collection(PolyCollection(sxy.reshape(-1, 3, 2), facecolors=colors, edgecolors="none"))
+    # bodies: all triangles, far to near
+    polys, cols, depth = [], [], []
+    for bi, (V, F) in enumerate(bodies):
+        tri = V[F]
+        nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
+        cen = tri.mean(axis=1)
+        front = np.einsum("ij,ij->i", nrm, eye - cen) > 0
+        xy, z = _project(tri[front].reshape(-1, 3), eye, target, up, fov, w, h)
+        base = np.array(spec["body"][bi]["color"]) if spec and spec["body"][bi].get("color") else PALETTE[bi % len(PALETTE)]
+        lam = np.clip(nrm[front] @ light, 0, 1)
+        fill = np.clip(nrm[front] @ -light, 0, 1)
+        c = np.clip(base[None] * (0.30 + 0.70 * lam[:, None] + 0.12 * fill[:, None]), 0, 1)
+        polys.append(xy.reshape(-1, 3, 2))
+        cols.append(c)
+        depth.append(z.reshape(-1, 3).mean(axis=1))
+    if polys:
+        P, C, D = np.concatenate(polys), np.concatenate(cols), np.concatenate(depth)
+        order = np.argsort(-D)
+        ax.add_collection(PolyCollection(P[order], facecolors=C[order], edgecolors=C[order], linewidths=0.3))
+    ax.text(8, h - 18, f"t = {rec['time'][i]:.2f} s", fontsize=10, color=(0.2, 0.2, 0.25))
+    fig.canvas.draw()
+    img = np.asarray(fig.canvas.buffer_rgba())[:, :, :3].copy()
+    return img, fig
+
+
+def write_video(path, rec: dict, spec: dict | None = None, progress: bool = False, size=None) -> Path:
+    """Render every frame of `rec` and write an H.264 .mp4 at the recording's frame rate."""
+    try:
+        import imageio_ffmpeg
+    except ImportError as exc:  # pragma: no cover - a declared dependency
+        raise ModaldefError("writing .mp4 needs the 'imageio-ffmpeg' package (pip install imageio-ffmpeg)") from exc
+    path = Path(path)
+    vid = (spec or {}).get("video", {})
+    size = size or (int(vid.get("width", 640)) // 2 * 2, int(vid.get("height", 480)) // 2 * 2)
+    t = rec["time"]
+    fps = float(1.0 / np.median(np.diff(t))) if len(t) > 1 else 30.0
+    camera = _camera(rec, spec or {})
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(t), desc="render", unit="frame", file=sys.stderr, disable=None)
+    writer = imageio_ffmpeg.write_frames(str(path), size, fps=fps, codec="libx264", pix_fmt_out="yuv420p",
+                                         macro_block_size=2, quality=7, ffmpeg_log_level="error")
+    writer.send(None)
+    fig = None
+    try:
+        for i in range(len(t)):
+            img, fig = render_frame(rec, i, spec, size, camera, fig)
+            writer.send(np.ascontiguousarray(img))
+            if bar is not None:
+                bar.update(1)
+    finally:
+        writer.close()
+        if bar is not None:
+            bar.close()
+    return path

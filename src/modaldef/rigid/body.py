@@ -1,0 +1,153 @@
+"""Hybrid free bodies (paper 3.4.2, DESIGN.md section 6): a rigid frame plus the model's elastic modes.
+
+A :class:`Body` is frozen: everything the runtime needs from one :class:`~modaldef.model.ModalModel`
+(mass, inertia, principal axes, the modal basis at the render vertices and at extra points such as
+joint anchors). The body frame has its origin at the centre of mass and the axes of the model's
+rest frame; a body-frame point is p_l = X + B z (X rest position relative to the centre of mass,
+B (3, n_modes) the basis rows at that point) and its world position is p_w = t + R p_l.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import OptionError
+from ..model import ModalModel
+
+
+@dataclass(frozen=True)
+class InertialLoads:
+    """Precomputed projections for the centrifugal and Coriolis loads on the modes.
+
+    centrifugal_rest (n_modes, 3, 3): W^T M (I (x) E_ab) X; centrifugal_modes (n_modes, n_modes, 3, 3):
+    W^T M (I (x) E_ab) W; coriolis (3, n_modes, n_modes): W^T M (I (x) [e_c]) W.
+    """
+
+    centrifugal_rest: np.ndarray
+    centrifugal_modes: np.ndarray
+    coriolis: np.ndarray
+
+    def modal_force(self, omega_local: np.ndarray, z: np.ndarray, zdot: np.ndarray) -> np.ndarray:
+        """Modal load (n_modes,) of the frame's rotation: -W^T M (w x (w x p) + 2 w x p')."""
+        S = np.outer(omega_local, omega_local) - np.dot(omega_local, omega_local) * np.eye(3)
+        g = -np.einsum("kab,ab->k", self.centrifugal_rest, S)
+        g -= np.einsum("klab,ab->kl", self.centrifugal_modes, S) @ z
+        g -= 2.0 * np.einsum("c,ckl->kl", omega_local, self.coriolis) @ zdot
+        return g
+
+
+@dataclass(frozen=True)
+class Body:
+    """One free body, read-only.
+
+    mass [kg]; inertia (3, 3) body frame about the centre of mass [kg m^2] and its inverse;
+    principal_axes (3, 3) (columns) and principal_moments (3,); com (3,) the model-frame centre of
+    mass; point_rest (n_points, 3) rest positions relative to the centre of mass, the first
+    n_render of them the render vertices, then extra points; point_basis (n_points, 3, n_modes)
+    float64; faces (n_faces, 3) render triangles; eigenvalues, gamma (n_modes,); size [m] the rest
+    bounding-box diagonal; friction: Coulomb coefficient for body-body contact.
+    """
+
+    name: str
+    model: ModalModel
+    mass: float
+    inertia: np.ndarray
+    inertia_inv: np.ndarray
+    principal_axes: np.ndarray
+    principal_moments: np.ndarray
+    com: np.ndarray
+    point_rest: np.ndarray
+    point_basis: np.ndarray
+    n_render: int
+    faces: np.ndarray
+    eigenvalues: np.ndarray
+    gamma: np.ndarray
+    size: float
+    friction: float = 0.5
+    inertial: InertialLoads | None = None
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def n_modes(self) -> int:
+        return int(self.eigenvalues.shape[0])
+
+    @property
+    def n_points(self) -> int:
+        return int(self.point_rest.shape[0])
+
+    @property
+    def render_rest(self) -> np.ndarray:
+        """(n_render, 3) rest render vertices relative to the centre of mass."""
+        return self.point_rest[:self.n_render]
+
+    @property
+    def render_basis(self) -> np.ndarray:
+        """(n_render, 3, n_modes) modal basis at the render vertices."""
+        return self.point_basis[:self.n_render]
+
+    def local_points(self, z: np.ndarray, points: slice | np.ndarray = slice(None)) -> np.ndarray:
+        """Deformed body-frame positions (n, 3) of `points` for modal coordinates z (n_modes,)."""
+        return self.point_rest[points] + self.point_basis[points] @ z
+
+
+def make_body(model: ModalModel, *, name: str = "", damping=None, friction: float = 0.5,
+              extra_points: np.ndarray | None = None, inertial_loads: bool = False) -> Body:
+    """A :class:`Body` from a free modal model.
+
+    damping: Rayleigh (alpha_K, alpha_M), default the model's; extra_points (n_extra, 3) body-frame
+    points (relative to the centre of mass) that constraints attach to, embedded in the model's
+    tets (extrapolated just outside them); inertial_loads: precompute the centrifugal and Coriolis
+    projections.
+    """
+    if not model.is_free:
+        raise OptionError(f"body '{name}': the model has {len(model.fixed_nodes)} fixed nodes; free "
+                          "bodies need a model precomputed without --fix-box/--fix-nodes")
+    from ..runtime.oscillators import rayleigh_gamma
+
+    damp = model.damping if damping is None else np.asarray(damping, float)
+    lam = np.maximum(np.asarray(model.eigenvalues, float), 0.0)
+    gamma = rayleigh_gamma(lam, damp)
+    com = np.asarray(model.center_of_mass, float)
+    inertia = 0.5 * (model.inertia + model.inertia.T)
+    moments, axes = np.linalg.eigh(inertia)
+    if np.linalg.det(axes) < 0:
+        axes[:, 2] *= -1.0
+    if not np.all(moments > 0):
+        raise OptionError(f"body '{name}': the inertia is not positive definite ({moments})")
+    k = model.n_modes
+    rest = np.asarray(model.render_vertices, float) - com
+    basis = np.asarray(model.render_basis(np.float64)).reshape(len(rest), 3, k)
+    if extra_points is not None and len(extra_points):
+        from ..mesh.embedding import locate_points
+
+        extra = np.asarray(extra_points, float).reshape(-1, 3)
+        tet, bary = locate_points(model.rest_positions, model.tets, extra + com)
+        W = np.asarray(model.modes).reshape(model.n_nodes, 3, k)
+        eb = np.einsum("pa,paik->pik", bary, W[model.tets[tet]])
+        rest = np.concatenate([rest, extra])
+        basis = np.concatenate([basis, eb])
+    inertial = _inertial_loads(model, com) if inertial_loads and k else None
+    lo, hi = model.render_vertices.min(axis=0), model.render_vertices.max(axis=0)
+    return Body(name=name, model=model, mass=float(model.mass), inertia=inertia,
+                inertia_inv=np.linalg.inv(inertia), principal_axes=axes, principal_moments=moments,
+                com=com, point_rest=np.ascontiguousarray(rest), point_basis=np.ascontiguousarray(basis),
+                n_render=model.n_render_vertices, faces=np.asarray(model.render_faces, np.int64),
+                eigenvalues=lam, gamma=np.asarray(gamma, float), size=float(np.linalg.norm(hi - lo)),
+                friction=float(friction), inertial=inertial)
+
+
+def _inertial_loads(model: ModalModel, com: np.ndarray) -> InertialLoads:
+    n, k = model.n_nodes, model.n_modes
+    W = np.asarray(model.modes, float)
+    MW = np.asarray(model.mass_matrix() @ W).reshape(n, 3, k)
+    X = np.asarray(model.rest_positions, float) - com
+    Wn = W.reshape(n, 3, k)
+    rest = np.einsum("nak,nb->kab", MW, X)
+    modes = np.einsum("nak,nbl->klab", MW, Wn)
+    eps = np.zeros((3, 3, 3))
+    eps[0, 1, 2] = eps[1, 2, 0] = eps[2, 0, 1] = 1.0
+    eps[0, 2, 1] = eps[2, 1, 0] = eps[1, 0, 2] = -1.0
+    skew = -eps  # skew[c] = [e_c] (the cross-product matrix), [e_c]_ab = -eps_cab
+    cor = np.einsum("cab,klab->ckl", skew, modes)
+    return InertialLoads(rest, modes, cor)

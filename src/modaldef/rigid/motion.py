@@ -1,0 +1,136 @@
+"""Advancing hybrid bodies over a step with held generalized forces (closed form for the modes).
+
+For each body and a step h with force F, torque tau (world) and modal force g held constant:
+- translation: x += h v + h^2/2 F/m, v += h F/m (exact);
+- rotation: L += h/2 tau, the torque-free rotation over h, L += h/2 tau.  The torque-free flow is
+  split into exact rotations about the principal axes (1: h/2, 2: h/2, 3: h, 2: h/2, 1: h/2), so
+  the world angular momentum is conserved to round-off and the energy error stays bounded;
+- modes: the exact per-mode 2x2 transition with zero-order hold (modaldef.runtime.oscillators),
+  the same for any h, so the state at any time inside a step is closed form (used to back up to
+  the time of first contact).
+"""
+from __future__ import annotations
+
+from collections import OrderedDict
+
+import numpy as np
+
+from . import quaternion as quat
+from .state import BodySet, State
+
+_SPLIT = ((0, 0.5), (1, 0.5), (2, 1.0), (1, 0.5), (0, 0.5))
+
+
+class Transitions:
+    """Cache of modal transitions by step length (the scene's dt and a few back-up lengths)."""
+
+    def __init__(self, bodies: BodySet, size: int = 8):
+        self.lam, self.gamma = bodies.eigenvalues, bodies.gamma
+        self._cache: OrderedDict = OrderedDict()
+        self.size = size
+
+    def __call__(self, h: float):
+        h = float(h)
+        tr = self._cache.get(h)
+        if tr is None:
+            from ..runtime.oscillators import transition  # the runtime's exact 2x2 oscillator steps
+
+            tr = transition(self.lam, self.gamma, h)
+            self._cache[h] = tr
+            if len(self._cache) > self.size:
+                self._cache.popitem(last=False)
+        return tr
+
+
+def free_rotation(bodies: BodySet, q: np.ndarray, L: np.ndarray, h: float) -> np.ndarray:
+    """Orientations (n_bodies, 4) after a torque-free rotation of h [s] with world momentum L."""
+    I, Qq = bodies.principal_moments, bodies.principal_quat
+    qp = quat.multiply(q, Qq)                        # principal frame -> world
+    R = quat.to_matrix(qp)
+    pi = np.einsum("bji,bj->bi", R, L)              # principal-frame angular momentum
+    r = np.zeros_like(q)
+    r[:, 0] = 1.0
+    e = np.zeros_like(q)
+    for axis, frac in _SPLIT:
+        theta = pi[:, axis] * (frac * h) / I[:, axis]
+        e[:] = 0.0
+        e[:, 0] = np.cos(0.5 * theta)
+        e[:, 1 + axis] = np.sin(0.5 * theta)
+        r = quat.multiply(r, e)
+        c, s = np.cos(theta), np.sin(theta)
+        j, k = (axis + 1) % 3, (axis + 2) % 3
+        pj, pk = pi[:, j].copy(), pi[:, k]
+        pi[:, j] = c * pj + s * pk
+        pi[:, k] = -s * pj + c * pk
+    return quat.normalize(quat.multiply(quat.multiply(qp, r), bodies.principal_quat_conj))
+
+
+def advance(bodies: BodySet, transitions: Transitions, state: State, h: float,
+            force: np.ndarray | None = None, torque: np.ndarray | None = None,
+            modal_force: np.ndarray | None = None, inertial: bool = False) -> State:
+    """The state after h [s] with force, torque (n_bodies, 3) world and modal_force (n_modes_total,)
+    held over the step (None: zero).  inertial: add the centrifugal and Coriolis modal loads of
+    each body that has them (evaluated at the start of the step, held).  Inputs are not mutated."""
+    m = bodies.mass[:, None]
+    v, L = state.velocity, state.angular_momentum
+    if force is not None:
+        acc = force / m
+        pos = state.position + h * v + (0.5 * h * h) * acc
+        vel = v + h * acc
+    else:
+        pos = state.position + h * v
+        vel = v.copy()
+    if torque is not None:
+        L_half = L + (0.5 * h) * torque
+        q = free_rotation(bodies, state.orientation, L_half, h)
+        L_new = L_half + (0.5 * h) * torque
+    else:
+        q = free_rotation(bodies, state.orientation, L, h)
+        L_new = L.copy()
+    if inertial:
+        extra = inertial_modal_force(bodies, state)
+        modal_force = extra if modal_force is None else modal_force + extra
+    modal = state.modal
+    if modal.shape[1]:
+        tr = transitions(h)
+        new = tr.col_z * modal[0] + tr.col_v * modal[1]
+        if modal_force is not None:
+            new += tr.hold * modal_force
+    else:
+        new = modal.copy()
+    return State(state.time + h, pos, q, vel, L_new, new)
+
+
+def inertial_modal_force(bodies: BodySet, state: State) -> np.ndarray:
+    """Centrifugal + Coriolis modal loads (n_modes_total,) of the frames' rotation (zero for bodies
+    built without inertial_loads)."""
+    g = np.zeros(state.modal.shape[1])
+    R = quat.to_matrix(state.orientation)
+    Ll = np.einsum("bji,bj->bi", R, state.angular_momentum)
+    wl = np.einsum("bij,bj->bi", bodies.inertia_inv, Ll)
+    for b, body in enumerate(bodies.bodies):
+        if body.inertial is not None:
+            s = bodies.modes_of(b)
+            g[s] = body.inertial.modal_force(wl[b], state.modal[0, s], state.modal[1, s])
+    return g
+
+
+def kinetic_energy(bodies: BodySet, state: State) -> np.ndarray:
+    """Rigid kinetic energy per body (n_bodies,) [J]: 1/2 m v^2 + 1/2 L . w."""
+    w = bodies.angular_velocity(state)
+    return 0.5 * bodies.mass * np.einsum("bi,bi->b", state.velocity, state.velocity) + \
+        0.5 * np.einsum("bi,bi->b", state.angular_momentum, w)
+
+
+def modal_energy(bodies: BodySet, state: State) -> np.ndarray:
+    """Elastic energy per body (n_bodies,) [J]: 1/2 sum (z'^2 + lambda z^2) (mass-normalised modes)."""
+    e = 0.5 * (state.modal[1] ** 2 + bodies.eigenvalues * state.modal[0] ** 2)
+    return np.array([e[bodies.modes_of(b)].sum() for b in range(bodies.n_bodies)])
+
+
+def world_points(bodies: BodySet, state: State, b: int, points=slice(None), R: np.ndarray | None = None):
+    """World positions (n, 3) of body b's points (default: all, render vertices first)."""
+    body = bodies.bodies[b]
+    z = state.modal[0, bodies.modes_of(b)]
+    Rb = quat.to_matrix(state.orientation[b]) if R is None else R[b]
+    return body.local_points(z, points) @ Rb.T + state.position[b]

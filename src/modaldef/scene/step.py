@@ -1,0 +1,182 @@
+"""step(): the one place the runtime stages of a free-body scene are chained.
+
+    forces -> collision (deformed surfaces, refit trees, contacts, clusters) -> contact: impulses
+    -> contact/joints: held forces -> oscillators + rigid motion -> collision: back up to first contact
+
+A step of dt may be cut into sub-steps: when a point that was clear at the start of a sub-step
+ends it inside a ground or another body by more than the penetration tolerance, the sub-step is
+backed up to the time it first touched (the modal state and the rigid motion are closed form at
+any time inside the step), and the rest of dt starts from there with that contact active.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..collision.contacts import Contacts
+from ..collision.detect import CollisionModel, cluster_contacts, detect, geometry
+from ..contact.constraint import force_stage, velocity_stage
+from ..contact.lcp import get_solver
+from ..contact.penalty import penalty_forces
+from ..contact.rows import Rows, contact_rows, row_values
+from ..rigid.motion import Transitions, advance
+from ..rigid.state import BodySet, State
+
+
+@dataclass(frozen=True)
+class World:
+    """Everything fixed about a running scene (read-only): bodies, collision data, joints, options."""
+
+    bodies: BodySet
+    collision: CollisionModel
+    joint_rows: Rows | None
+    dt: float
+    gravity: np.ndarray
+    contact: str = "constraint"            # or "penalty"
+    friction_model: str = "clamped"        # or "coulomb"
+    margin: float = 1e-3                   # contacts are active within this gap [m]
+    penetration_tolerance: float = 1e-4    # a deeper new penetration triggers a back-up [m]
+    cluster_radius: float = 0.0            # [m], 0: no clustering
+    penalty_stiffness: float = 1e5         # [N/m per point]
+    penalty_damping: float = 100.0         # [N s/m per point]
+    approach_tolerance: float = 1e-6       # [m/s] normal speed that counts as approaching
+    inertial_loads: bool = False
+    solver: str = "daqp"
+    max_substeps: int = 16
+    transitions: Transitions = field(default=None, compare=False)
+
+
+@dataclass
+class StepInfo:
+    """What one step did: contacts (after clustering) at its end, sub-steps, back-ups, normal forces."""
+
+    n_contacts: int = 0
+    n_substeps: int = 0
+    n_backups: int = 0
+    max_penetration: float = 0.0
+    contacts: Contacts | None = None
+    normal_forces: np.ndarray | None = None
+
+
+def external_forces(world: World, state: State, extra=None):
+    """Held (F (n_bodies, 3), tau (n_bodies, 3), g (n_modes,)): gravity (rigid part only: the elastic
+    modes of a free body are mass-orthogonal to translation, so uniform gravity does not deform it)
+    plus `extra` user loads."""
+    B = world.bodies.n_bodies
+    F = world.bodies.mass[:, None] * world.gravity[None, :]
+    tau = np.zeros((B, 3))
+    g = np.zeros(state.modal.shape[1])
+    if extra is not None:
+        F, tau, g = F + extra[0], tau + extra[1], g + extra[2]
+    return F, tau, g
+
+
+def _add(a, b):
+    return a[0] + b[0], a[1] + b[1], a[2] + b[2]
+
+
+def step(world: World, state: State, geom=None, raw: Contacts | None = None, loads=None):
+    """Advance `state` by world.dt.  geom/raw: the geometry and raw contacts of `state` if known
+    (the previous step's end).  Returns (new state, its geometry, its raw contacts, StepInfo)."""
+    bodies, cm, tr = world.bodies, world.collision, world.transitions
+    solver = get_solver(world.solver)
+    info = StepInfo()
+    h_left = world.dt
+    t_end = state.time + world.dt
+    for sub in range(world.max_substeps):
+        info.n_substeps += 1
+        if geom is None:
+            geom = geometry(bodies, cm, state)                                  # collision: refit
+        if raw is None:
+            raw = detect(bodies, cm, geom, world.margin)                        # collision: contacts
+        ext = external_forces(world, state, loads)                              # forces
+        last = sub == world.max_substeps - 1
+        if world.contact == "penalty":
+            pen = raw.take(raw.gap < 0)
+            pf, fn = penalty_forces(bodies, tr, state, pen, h_left, world.penalty_stiffness,
+                                    world.penalty_damping)                     # contact: penalty
+            ext = _add(ext, pf)
+            jf, _ = force_stage(bodies, tr, state, h_left, ext, Contacts.empty(), world.joint_rows,
+                                world.friction_model, solver, world.inertial_loads)   # joints
+            new = advance(bodies, tr, state, h_left, *_add(ext, jf), inertial=world.inertial_loads)
+            info.normal_forces = fn
+            state, geom, raw = new, None, None
+            break
+        contacts = cluster_contacts(raw, geom, world.cluster_radius)           # collision: clusters
+        state, _ = velocity_stage(bodies, state, contacts, world.joint_rows, world.friction_model,
+                                  solver, world.approach_tolerance)            # contact: impulses
+        for grow in range(3):
+            cf, fn = force_stage(bodies, tr, state, h_left, ext, contacts, world.joint_rows,
+                                 world.friction_model, solver, world.inertial_loads)  # contact: forces
+            total = _add(ext, cf)
+            new = advance(bodies, tr, state, h_left, *total, inertial=world.inertial_loads)  # oscillators + rigid
+            geom1 = geometry(bodies, cm, new)                                   # collision at the end
+            raw1 = detect(bodies, cm, geom1, world.margin)
+            deep = raw1.take(raw1.gap < -world.penetration_tolerance)
+            if len(deep) == 0 or last:
+                break
+            rows = contact_rows(deep)
+            gap0 = row_values(bodies, state, rows)
+            touching = gap0 <= world.margin
+            if np.all(~touching) or grow == 2:
+                break
+            # points that were already at the surface but not represented: add them and re-solve
+            contacts = Contacts.concatenate([contacts, deep.take(touching)])
+        info.normal_forces = fn
+        crossing = None
+        if len(deep) and not last:
+            crossing = ~touching
+        if crossing is None or not np.any(crossing):
+            state, geom, raw = new, geom1, raw1
+            break
+        # collision: back up to the time the crossing points first touch
+        rows_c = rows.take(np.nonzero(crossing)[0])
+        s = _first_contact(bodies, tr, state, h_left, total, rows_c, world)
+        info.n_backups += 1
+        state = advance(bodies, tr, state, s * h_left, *total, inertial=world.inertial_loads)
+        h_left -= s * h_left
+        geom, raw = None, None
+        if h_left <= 1e-12 * world.dt:
+            break
+    state.time = t_end
+    if geom is None:
+        geom = geometry(bodies, cm, state)
+    if raw is None:
+        raw = detect(bodies, cm, geom, world.margin)
+    info.contacts = cluster_contacts(raw, geom, world.cluster_radius) if len(raw) else raw
+    info.n_contacts = int(np.sum(info.contacts.gap < world.penetration_tolerance)) if len(raw) else 0
+    info.max_penetration = float(max(0.0, -raw.gap.min())) if len(raw) else 0.0
+    return state, geom, raw, info
+
+
+def _first_contact(bodies, tr, state, h, total, rows, world, iters: int = 40) -> float:
+    """Fraction s in (0, 1] of the sub-step at which the first of `rows` reaches gap 0
+    (regula falsi, Illinois variant, on the closed-form state), a little before rather than after."""
+    def gmin(s):
+        st = advance(bodies, tr, state, s * h, *total, inertial=world.inertial_loads)
+        return float(np.min(row_values(bodies, st, rows)))
+
+    a, fa = 0.0, float(np.min(row_values(bodies, state, rows)))
+    b, fb = 1.0, gmin(1.0)
+    if fa <= 0:
+        return 1e-6
+    side = 0
+    tol_lo = -0.25 * world.penetration_tolerance
+    for _ in range(iters):
+        s = (a * fb - b * fa) / (fb - fa)
+        s = min(max(s, a + 1e-9), b - 1e-9) if b - a > 2e-9 else 0.5 * (a + b)
+        fs = gmin(s)
+        if tol_lo <= fs <= 0.25 * world.margin:
+            return max(s, 1e-6)
+        if fs > 0:
+            a, fa = s, fs
+            if side == 1:
+                fb *= 0.5
+            side = 1
+        else:
+            b, fb = s, fs
+            if side == -1:
+                fa *= 0.5
+            side = -1
+    return max(a, 1e-6)

@@ -1,0 +1,28 @@
+"""Object-object contact: head-on collision without friction or gravity."""
+from __future__ import annotations
+
+import numpy as np
+
+from modaldef.scene import Scene
+
+from .helpers import box, scene
+
+
+def test_head_on_collision_conserves_momentum_and_separates():
+    bodies = [box([-0.16, 0.0, 0.0], velocity=[1.5, 0, 0], friction=0.0, damping=[1e-4, 0.0]),
+              box([0.16, 0.03, 0.02], velocity=[-1.0, 0, 0], friction=0.0, damping=[1e-4, 0.0],
+                  density=500)]
+    sc = Scene.from_dict(scene(bodies, ground=False, gravity=[0, 0, 0]))
+    m = sc.masses
+    P0 = (m[:, None] * sc.velocities).sum(axis=0)
+    touched = 0
+    for _ in range(250):
+        sc.step()
+        touched = max(touched, sc.contact_count)
+    P1 = (m[:, None] * sc.velocities).sum(axis=0)
+    scale = np.sum(m * np.linalg.norm(sc.velocities, axis=1)) + np.sum(m * np.linalg.norm([[1.5, 0, 0], [1, 0, 0]], axis=1))
+    assert touched > 0
+    assert np.linalg.norm(P1 - P0) <= 1e-6 * scale
+    # they bounced apart: relative velocity reversed, and no overlap at the end
+    assert sc.velocities[1, 0] - sc.velocities[0, 0] > 0
+    assert sc.positions[1, 0] - sc.positions[0, 0] > 0.2
