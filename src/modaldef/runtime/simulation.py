@@ -1,0 +1,593 @@
+"""Simulation: a modal model in motion, with forces and manipulation constraints.
+
+The model is read-only; everything that changes lives here: the modal state (coordinates z and
+velocities z' of every mode, and the time), the loads, the constraints, and the parameters a user
+changes while it runs (step dt, Rayleigh damping, stiffness scale, number of active modes).
+:meth:`Simulation.step` is the one place the runtime stages are chained:
+
+    gather forces -> constraint forces -> oscillators -> bookkeeping
+
+>>> import modaldef
+>>> model = modaldef.precompute("beam:1,0.1,0.1:20", fix_box=[(-1, -1, -1, 1e-6, 1, 1)], modes=20)
+>>> sim = modaldef.Simulation(model, dt=1 / 60)
+>>> tip = modaldef.runtime.Points.nodes([model.n_nodes - 1])
+>>> handle = sim.drag(tip, model.rest_positions[-1:] + [0, 0, 0.05])
+>>> sim.step(10)
+>>> verts = sim.surface_positions()          # (n_render_vertices, 3) float32, ready to draw
+"""
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import OptionError
+from .constraints import (DEFAULT_RCOND, FEASIBLE_TOL, KINDS, Constraint, ConstraintFactor,
+                          ConstraintReport, factor_constraints, row_weight)
+from .forces import HeldForce, gravity_basis, modal_force, point_vectors
+from .oscillators import Transition, advance, advance_dense, rayleigh_gamma, transition
+from .points import Points, as_points
+
+_ROWS_CACHE = 256         # modal rows kept per simulation (LRU)
+_TRANSITION_CACHE = 16    # transitions kept per simulation (dt, damping, scale, active modes)
+# Up to this many modes a step is one dense (2n x 2n) matrix-vector product (fewer calls than the
+# per-mode form, which takes over for larger models where the dense map would cost O(n^2)).
+DENSE_MAX_MODES = 96
+
+
+@dataclass
+class ModalState:
+    """The mutable state: x (2, n_modes) float64, row 0 modal coordinates z, row 1 velocities z'
+    (updated in place by the simulation; set it with :meth:`Simulation.set_modal_state`); time [s]."""
+
+    x: np.ndarray
+    time: float = 0.0
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """A saved modal state: time [s], z and zdot (n_modes,) (read-only copies)."""
+
+    time: float
+    z: np.ndarray
+    zdot: np.ndarray
+
+
+def _check_dt(dt) -> float:
+    try:
+        dt = float(dt)
+    except (TypeError, ValueError):
+        raise OptionError(f"dt must be a number of seconds, got {dt!r}") from None
+    if not (np.isfinite(dt) and dt > 0):
+        raise OptionError(f"dt must be a finite positive number of seconds, got {dt}")
+    return dt
+
+
+def _check_damping(damping) -> tuple[float, float]:
+    try:
+        ak, am = (float(v) for v in np.asarray(damping, dtype=float).reshape(-1))
+    except (TypeError, ValueError):
+        raise OptionError(f"damping must be a Rayleigh pair (alpha_K, alpha_M), got {damping!r}") from None
+    if not (np.isfinite(ak) and np.isfinite(am) and ak >= 0 and am >= 0):
+        raise OptionError(f"damping (alpha_K, alpha_M) must be finite and >= 0, got ({ak}, {am})")
+    return ak, am
+
+
+class Simulation:
+    """A running modal model (paper 3.3, 3.4.1).
+
+    model: a :class:`ModalModel` (read, never written); dt [s]: the step; damping: Rayleigh
+    (alpha_K, alpha_M), default the model's.  Each mode is an exact oscillator (any dt, every
+    damping regime); forces are held over a step (zero-order hold); constraints are met exactly
+    at the end of each step where feasible.  Points are :class:`Points` (nodes, render vertices,
+    surface points, embedded points); plain integer lists mean node ids.  For a free body this is
+    the deformation in the body frame (its rigid motion is the rigid-body simulator's).
+    """
+
+    def __init__(self, model, dt: float, damping=None):
+        self.model = model
+        n = model.n_modes
+        if n < 1:
+            raise OptionError("the model has no elastic modes to simulate")
+        self._lam0 = np.asarray(model.eigenvalues, dtype=float)
+        self._dt = _check_dt(dt)
+        self._damping = _check_damping(model.damping if damping is None else damping)
+        self._scale = 1.0
+        self._k = n
+        self.state = ModalState(np.zeros((2, n)))
+        self.constraint_rcond = DEFAULT_RCOND
+        # Loads: held (gravity + held forces, constant between changes) and one-step ones.
+        self._g_held = np.zeros(n)
+        self._held_nonzero = False
+        self._held: list[HeldForce] = []
+        self._gravity: np.ndarray | None = None
+        self._gravity_basis: np.ndarray | None = None
+        self._g_once = np.zeros(n)
+        self._j_once = np.zeros(n)
+        self._once = False
+        # Constraints: the handles, and the stacked, factored system (rebuilt when they change).
+        self._constraints: list[Constraint] = []
+        self._system: dict | None = None
+        self._solved = False
+        # Caches.
+        self._rows_cache: OrderedDict = OrderedDict()
+        self._tr_cache: OrderedDict = OrderedDict()
+        # Per-step buffers, and lazily built output buffers.
+        self._g = np.zeros(n)
+        self._render_basis: np.ndarray | None = None
+        self._render_rest: np.ndarray | None = None
+        self._render_out: np.ndarray | None = None
+        self._z32 = np.zeros(n, dtype=np.float32)
+        self._configure()
+
+    def __repr__(self) -> str:
+        return (f"Simulation({self._k}/{self.n_modes} modes, dt={self._dt:g} s, t={self.state.time:g} s, "
+                f"{len(self._constraints)} constraints, {len(self._held)} held forces)")
+
+    # ==== parameters =========================================================================
+    @property
+    def n_modes(self) -> int:
+        """Modes in the model."""
+        return int(self._lam0.shape[0])
+
+    @property
+    def time(self) -> float:
+        """Simulated time [s]."""
+        return self.state.time
+
+    @property
+    def dt(self) -> float:
+        """Step length [s]; settable (transitions are cached per dt)."""
+        return self._dt
+
+    @dt.setter
+    def dt(self, value) -> None:
+        self._dt = _check_dt(value)
+        self._configure()
+
+    @property
+    def damping(self) -> tuple[float, float]:
+        """Rayleigh damping (alpha_K, alpha_M): gamma_i = alpha_K s lambda_i + alpha_M; settable."""
+        return self._damping
+
+    @damping.setter
+    def damping(self, value) -> None:
+        self._damping = _check_damping(value)
+        self._configure()
+
+    @property
+    def stiffness_scale(self) -> float:
+        """Global stiffness scale s > 0: eigenvalues s lambda_i (s < 1 softer, > 1 stiffer); settable."""
+        return self._scale
+
+    @stiffness_scale.setter
+    def stiffness_scale(self, value) -> None:
+        try:
+            s = float(value)
+        except (TypeError, ValueError):
+            s = np.nan
+        if not (np.isfinite(s) and s > 0):
+            raise OptionError(f"stiffness_scale must be a finite number > 0, got {value!r}")
+        self._scale = s
+        self._configure()
+
+    @property
+    def n_active_modes(self) -> int:
+        """Modes simulated (the first k, 1 <= k <= n_modes); the others are held at rest. Settable."""
+        return self._k
+
+    @n_active_modes.setter
+    def n_active_modes(self, value) -> None:
+        try:
+            k = int(value)
+        except (TypeError, ValueError):
+            k = 0
+        if not (1 <= k <= self.n_modes) or k != value:
+            raise OptionError(f"n_active_modes must be an integer from 1 to {self.n_modes}, got {value!r}")
+        self._k = k
+        self.state.x[:, k:] = 0.0
+        self._configure()
+
+    @property
+    def eigenvalues(self) -> np.ndarray:
+        """(n_active_modes,) eigenvalues in use, s lambda_i [(rad/s)^2]."""
+        return self._tr.lam
+
+    @property
+    def gammas(self) -> np.ndarray:
+        """(n_active_modes,) damping rates in use [1/s]."""
+        return self._tr.gamma
+
+    @property
+    def transition(self) -> Transition:
+        """The current one-step map of the active modes."""
+        return self._tr
+
+    def _configure(self) -> None:
+        """Pick the transition for the current parameters (cached) and the views on the active modes."""
+        k, n = self._k, self.n_modes
+        key = (self._dt, self._damping, self._scale, k)
+        cached = self._tr_cache.get(key)
+        if cached is None:
+            lam = self._scale * self._lam0[:k]
+            tr = transition(lam, rayleigh_gamma(lam, self._damping), self._dt)
+            cached = (tr, tr.block(n) if n <= DENSE_MAX_MODES else None)
+            self._tr_cache[key] = cached
+            if len(self._tr_cache) > _TRANSITION_CACHE:
+                self._tr_cache.popitem(last=False)
+        else:
+            self._tr_cache.move_to_end(key)
+        self._tr, self._block = cached
+        self._xk = self.state.x[:, :k]
+        self._work = np.empty((2, 2, k))
+        self._drive = np.zeros((2, n))
+        self._drive_k = self._drive[:, :k]
+        self._xf = self.state.x.reshape(-1)       # a view: the state is C-contiguous
+        self._work_f = np.empty(2 * n)
+        self._gk_held = self._g_held[:k]
+        self._drive_fresh, self._drive_of = False, None
+        self._system = None
+
+    # ==== state ==============================================================================
+    def step(self, n: int = 1) -> None:
+        """Advance n steps of dt.  Per step: gather forces -> constraint forces -> oscillators ->
+        bookkeeping.  Steps with nothing changing between them (no constraints, no one-step loads)
+        run as one tight loop."""
+        if int(n) != n or n < 0:
+            raise OptionError(f"step(n) needs an integer n >= 0, got {n!r}")
+        n = int(n)
+        done = 0
+        while done < n:
+            reps = 1 if (self._once or self._constraints) else n - done
+            g = self._gather_forces()
+            g = self._constraint_forces(g)
+            self._oscillate(g, reps)
+            self._bookkeep(reps)
+            done += reps
+
+    def reset(self) -> None:
+        """Back to rest at time 0; one-step loads are dropped, held loads and constraints stay."""
+        self.state.x[:] = 0.0
+        self.state.time = 0.0
+        self._clear_once()
+        self._solved = False
+
+    def snapshot(self) -> Snapshot:
+        """A copy of the modal state (time, z, z'), e.g. to back up to a time of contact."""
+        z, zd = self.state.x[0].copy(), self.state.x[1].copy()
+        z.setflags(write=False)
+        zd.setflags(write=False)
+        return Snapshot(self.state.time, z, zd)
+
+    def restore(self, snap: Snapshot) -> None:
+        """Return to a snapshot's state (loads and constraints are left as they are now)."""
+        self.set_modal_state(snap.z, snap.zdot)
+        self.state.time = float(snap.time)
+
+    def modal_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """(z, zdot): copies of the modal coordinates and velocities, (n_modes,) each."""
+        return self.state.x[0].copy(), self.state.x[1].copy()
+
+    def set_modal_state(self, z, zdot) -> None:
+        """Set the modal coordinates and velocities, (n_modes,) or (n_active_modes,) each; modes
+        beyond the active ones are set to rest."""
+        vals = []
+        for name, v in (("z", z), ("zdot", zdot)):
+            a = np.asarray(v, dtype=float)
+            if a.shape not in ((self.n_modes,), (self._k,)):
+                raise OptionError(f"{name} must have shape ({self.n_modes},) (or ({self._k},) for the active "
+                                  f"modes), got {a.shape}")
+            if not np.all(np.isfinite(a)):
+                raise OptionError(f"{name} must be finite")
+            vals.append(a[:self._k])
+        self.state.x[:] = 0.0
+        self.state.x[0, :self._k] = vals[0]
+        self.state.x[1, :self._k] = vals[1]
+        self._solved = False
+
+    # ==== forces =============================================================================
+    def _rows(self, points: Points) -> np.ndarray:
+        """Modal rows S W (3k, n_modes) of points, cached."""
+        key = points.key
+        rows = self._rows_cache.get(key)
+        if rows is None:
+            rows = points.modal_rows(self.model)
+            rows.setflags(write=False)
+            self._rows_cache[key] = rows
+            if len(self._rows_cache) > _ROWS_CACHE:
+                self._rows_cache.popitem(last=False)
+        else:
+            self._rows_cache.move_to_end(key)
+        return rows
+
+    def apply_force(self, points, forces) -> None:
+        """Apply forces (k, 3) [N] (or (3,) on every point) at points, held over the next step only."""
+        p = as_points(points)
+        self._g_once += modal_force(self._rows(p), point_vectors(forces, len(p)))
+        self._once = True
+
+    def apply_impulse(self, points, impulses) -> None:
+        """Apply impulses (k, 3) [N s] at points at the start of the next step."""
+        p = as_points(points)
+        self._j_once += modal_force(self._rows(p), point_vectors(impulses, len(p), "impulses"))
+        self._once = True
+
+    def apply_modal_force(self, g) -> None:
+        """Add a modal force g (n_modes,) [N per unit modal mass], held over the next step."""
+        self._g_once += self._modal_vector(g, "g")
+        self._once = True
+
+    def apply_modal_impulse(self, j) -> None:
+        """Add a modal impulse j (n_modes,) (a jump of the modal velocities) at the start of the next step."""
+        self._j_once += self._modal_vector(j, "j")
+        self._once = True
+
+    def hold_force(self, points, forces) -> HeldForce:
+        """Hold forces (k, 3) [N] at points on every step until the returned handle is released."""
+        p = as_points(points)
+        h = HeldForce(self, p, point_vectors(forces, len(p)))
+        self._rows(p)
+        self._held.append(h)
+        self._loads_changed()
+        return h
+
+    def set_gravity(self, acceleration=(0.0, 0.0, -9.81)) -> None:
+        """Uniform gravity (3,) [m/s^2] on every step (None removes it).  It deforms an anchored body;
+        the elastic modes of a free body are M-orthogonal to it (its rigid motion is elsewhere)."""
+        if acceleration is None:
+            self._gravity = None
+        else:
+            a = np.asarray(acceleration, dtype=float)
+            if a.shape != (3,) or not np.all(np.isfinite(a)):
+                raise OptionError(f"gravity must be a finite 3-vector [m/s^2], got {acceleration!r}")
+            if self._gravity_basis is None:
+                self._gravity_basis = gravity_basis(self.model)
+            self._gravity = a
+        self._loads_changed()
+
+    def _modal_vector(self, v, name: str) -> np.ndarray:
+        a = np.asarray(v, dtype=float)
+        if a.shape != (self.n_modes,) or not np.all(np.isfinite(a)):
+            raise OptionError(f"{name} must be a finite ({self.n_modes},) modal vector, got shape {a.shape}")
+        return a
+
+    def _loads_changed(self) -> None:
+        g = np.zeros(self.n_modes)
+        if self._gravity is not None:
+            g += self._gravity_basis @ self._gravity
+        for h in self._held:
+            g += modal_force(self._rows(h.points), h.forces)
+        self._g_held = g
+        self._gk_held = g[:self._k]
+        self._held_nonzero = bool(np.any(g != 0.0))
+        self._drive_fresh = False
+
+    def _release_load(self, handle: HeldForce) -> None:
+        self._held = [h for h in self._held if h is not handle]
+        self._loads_changed()
+
+    def _clear_once(self) -> None:
+        if self._once:
+            self._g_once[:] = 0.0
+            self._j_once[:] = 0.0
+            self._once = False
+
+    # ==== constraints ========================================================================
+    def pin(self, points, force_points=None) -> Constraint:
+        """Hold points where they are now (a position constraint with their current world positions)."""
+        p = as_points(points)
+        return self._add_constraint("position", p, force_points, self.point_positions(p))
+
+    def drag(self, points, targets, force_points=None) -> Constraint:
+        """Move points to world positions targets (k, 3) [m] (rest position + displacement) at the
+        end of each step; move the targets with ``handle.move``."""
+        p = as_points(points)
+        return self._add_constraint("position", p, force_points, point_vectors(targets, len(p), "targets"))
+
+    def constrain_velocity(self, points, velocities, force_points=None) -> Constraint:
+        """Make the points' velocities (k, 3) [m/s] equal the targets at the end of each step."""
+        p = as_points(points)
+        return self._add_constraint("velocity", p, force_points, point_vectors(velocities, len(p), "velocities"))
+
+    def constrain_acceleration(self, points, accelerations, force_points=None) -> Constraint:
+        """Make the points' accelerations (k, 3) [m/s^2] equal the targets at the end of each step
+        (with that step's held forces)."""
+        p = as_points(points)
+        return self._add_constraint("acceleration", p, force_points,
+                                    point_vectors(accelerations, len(p), "accelerations"))
+
+    @property
+    def constraints(self) -> tuple[Constraint, ...]:
+        """The active constraints."""
+        return tuple(self._constraints)
+
+    def release_all(self) -> None:
+        """Release every constraint."""
+        for c in list(self._constraints):
+            c.release()
+
+    def _add_constraint(self, kind, points: Points, force_points, target) -> Constraint:
+        phi = points if force_points is None else as_points(force_points)
+        points.check(self.model)
+        phi.check(self.model)
+        c = Constraint(self, kind, points, phi, target)
+        c._rest = points.rest_positions(self.model) if kind == "position" else None
+        self._constraints.append(c)
+        self._system = None
+        return c
+
+    def _move_constraint(self, c: Constraint, target) -> None:
+        if not c.active:
+            raise OptionError("this constraint was released; create a new one")
+        c._target = np.array(point_vectors(target, len(c.points), "targets"), dtype=float)
+        if self._system is not None:
+            s = self._system
+            rows = s["row_slices"][id(c)]
+            s["target_w"][rows] = self._weighted_target(c)
+
+    def _release_constraint(self, c: Constraint) -> None:
+        c.active = False
+        self._constraints = [o for o in self._constraints if o is not c]
+        self._system = None
+        self._solved = False
+
+    def _weighted_target(self, c: Constraint) -> np.ndarray:
+        t = c._target if c._rest is None else c._target - c._rest
+        return row_weight(c.kind, self._dt) * t.reshape(-1)
+
+    def _build_system(self) -> dict:
+        """Stack and factor the active constraints for the current transition."""
+        k = self._k
+        psi, phi, kinds, row_slices, force_slices, targets = [], [], [], {}, {}, []
+        r0 = f0 = 0
+        for c in self._constraints:
+            rp = self._rows(c.points)[:, :k]
+            rf = self._rows(c.force_points)[:, :k]
+            psi.append(rp)
+            phi.append(rf)
+            kinds.append(np.full(rp.shape[0], KINDS.index(c.kind)))
+            row_slices[id(c)] = slice(r0, r0 + rp.shape[0])
+            force_slices[id(c)] = slice(f0, f0 + rf.shape[0])
+            targets.append(self._weighted_target(c))
+            r0 += rp.shape[0]
+            f0 += rf.shape[0]
+        fac = factor_constraints(np.vstack(psi), np.concatenate(kinds), np.vstack(phi), self._tr,
+                                 self.constraint_rcond)
+        return {"factor": fac, "row_slices": row_slices, "force_slices": force_slices,
+                "target_w": np.concatenate(targets), "zvg": np.empty((3, k)), "rhs": np.empty(r0),
+                "y": np.empty(fac.rank), "forces": np.zeros(f0), "gc": np.empty(k),
+                "g_total": np.empty(k), "resid": np.empty(r0), "rcond": self.constraint_rcond}
+
+    def constraint_report(self) -> ConstraintReport | None:
+        """How the last step met its constraints (None before a constrained step)."""
+        if not self._solved or self._system is None:
+            return None
+        s = self._system
+        fac: ConstraintFactor = s["factor"]
+        scale = max(float(np.abs(s["target_w"]).max()), float(np.abs(s["target_w"] - s["rhs"]).max()))
+        res = float(np.abs(s["resid"]).max())
+        rel = res / scale if scale > 0 else (0.0 if res == 0 else np.inf)
+        return ConstraintReport(feasible=bool(rel <= FEASIBLE_TOL), rank=fac.rank, n_rows=fac.n_rows,
+                                n_force_dofs=int(fac.right.shape[0]), residual=rel,
+                                truncated=int(fac.singular.size - fac.rank))
+
+    def _constraint_force(self, c: Constraint) -> np.ndarray:
+        """(k_phi, 3) force the constraint applied over the last step."""
+        if not (self._solved and self._system is not None and c.active):
+            return np.zeros((len(c.force_points), 3))
+        return self._system["forces"][self._system["force_slices"][id(c)]].reshape(-1, 3).copy()
+
+    def _constraint_error(self, c: Constraint) -> float:
+        """Largest deviation of the constraint's values from its targets after the last step."""
+        if not (self._solved and self._system is not None and c.active):
+            return 0.0
+        rows = self._system["row_slices"][id(c)]
+        return float(np.abs(self._system["resid"][rows]).max()) / row_weight(c.kind, self._dt)
+
+    # ==== the step stages ====================================================================
+    def _gather_forces(self) -> np.ndarray | None:
+        """Modal force of this step (k,), or None when there is none; impulses kick the velocities."""
+        k = self._k
+        if self._once:
+            self._xk[1] += self._j_once[:k]
+            np.add(self._g_held[:k], self._g_once[:k], out=self._g[:k])
+            return self._g[:k]
+        return self._gk_held if self._held_nonzero else None
+
+    def _constraint_forces(self, g: np.ndarray | None) -> np.ndarray | None:
+        """Add the forces that meet every constraint at the end of this step (exact discrete form)."""
+        if not self._constraints:
+            return g
+        if self._system is None or self._system["rcond"] != self.constraint_rcond:
+            self._system = self._build_system()
+        s = self._system
+        fac: ConstraintFactor = s["factor"]
+        zvg, rhs, y, gc = s["zvg"], s["rhs"], s["y"], s["gc"]
+        zvg[:2] = self._xk
+        if g is None:
+            zvg[2] = 0.0
+        else:
+            zvg[2] = g
+        np.dot(fac.predict, zvg.reshape(-1), out=rhs)
+        np.subtract(s["target_w"], rhs, out=rhs)
+        np.dot(fac.left, rhs, out=y)
+        np.dot(fac.right, y, out=s["forces"])
+        np.dot(fac.modal, y, out=gc)
+        np.dot(fac.gain, gc, out=s["resid"])
+        np.subtract(rhs, s["resid"], out=s["resid"])
+        self._solved = True
+        return np.add(zvg[2], gc, out=s["g_total"])
+
+    def _oscillate(self, g: np.ndarray | None, reps: int) -> None:
+        """Advance the active modes reps steps with g held (exact transition)."""
+        # The drive (hold gain * force) is reused while the force is the unchanged held load (or none).
+        steady = g is None or g is self._gk_held
+        if not (steady and self._drive_fresh and self._drive_of is g):
+            if g is None:
+                self._drive_k[:] = 0.0
+            else:
+                np.multiply(self._tr.hold, g, out=self._drive_k)
+            self._drive_of, self._drive_fresh = g, steady
+        if self._block is not None:
+            advance_dense(self._block, self._xf, reps, self._drive.reshape(-1), self._work_f)
+        else:
+            advance(self._tr, self._xk, reps, None if g is None else self._drive_k, self._work)
+
+    def _bookkeep(self, reps: int) -> None:
+        self.state.time += reps * self._dt
+        self._clear_once()
+
+    # ==== output =============================================================================
+    def displacements(self) -> np.ndarray:
+        """(n_nodes, 3) node displacements W z [m] (a new array)."""
+        return (self.model.modes @ self.state.x[0]).reshape(-1, 3)
+
+    def velocities(self) -> np.ndarray:
+        """(n_nodes, 3) node velocities W z' [m/s] (a new array)."""
+        return (self.model.modes @ self.state.x[1]).reshape(-1, 3)
+
+    def positions(self) -> np.ndarray:
+        """(n_nodes, 3) world node positions, rest + displacement [m]."""
+        return self.model.rest_positions + self.displacements()
+
+    def point_positions(self, points) -> np.ndarray:
+        """(k, 3) world positions of points (rest + displacement) [m]."""
+        p = as_points(points)
+        return p.rest_positions(self.model) + (self._rows(p) @ self.state.x[0]).reshape(-1, 3)
+
+    def point_velocities(self, points) -> np.ndarray:
+        """(k, 3) velocities of points [m/s]."""
+        p = as_points(points)
+        return (self._rows(p) @ self.state.x[1]).reshape(-1, 3)
+
+    def prepare_render(self) -> None:
+        """Build the dense float32 render basis U W (once; the first surface_positions() calls it)."""
+        if self._render_basis is None:
+            self._render_basis = np.ascontiguousarray(self.model.render_basis(np.float32).T)
+            self._render_rest = np.ascontiguousarray(self.model.render_vertices, dtype=np.float32).reshape(-1)
+            self._render_out = np.empty((self.model.n_render_vertices, 3), dtype=np.float32)
+
+    def surface_positions(self, out: np.ndarray | None = None) -> np.ndarray:
+        """(n_render_vertices, 3) float32 world positions of the render vertices, ready to draw.
+
+        One matrix-vector product with the float32 basis (active modes only) into a preallocated
+        buffer: the returned array is overwritten by the next call unless `out` is given
+        ((n_render_vertices, 3) float32, C-contiguous)."""
+        self.prepare_render()
+        buf = self._render_out if out is None else out
+        flat = buf.reshape(-1)
+        k = self._k
+        np.copyto(self._z32[:k], self.state.x[0, :k], casting="same_kind")
+        np.dot(self._z32[:k], self._render_basis[:k], out=flat)
+        np.add(flat, self._render_rest, out=flat)
+        return buf
+
+    def modal_energy(self) -> np.ndarray:
+        """(n_active_modes,) energy per mode 0.5 (z'^2 + s lambda z^2) [J]."""
+        x = self._xk
+        return 0.5 * (x[1] ** 2 + self._tr.lam * x[0] ** 2)
+
+    def energy(self) -> float:
+        """Kinetic + potential energy [J]; with M-orthonormal modes it is the physical energy."""
+        return float(self.modal_energy().sum())
