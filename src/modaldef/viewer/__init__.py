@@ -1,0 +1,20 @@
+"""Browser viewer: poke, pull and pin a modal model in real time (viser).
+
+:class:`ViewerController` holds the interaction logic and needs no browser;
+:class:`Viewer` serves it with viser.  ``modaldef view MODEL`` and ``modaldef demo`` use these.
+"""
+from __future__ import annotations
+
+from .controller import ViewerController
+from .picking import SurfacePoint
+
+__all__ = ["Viewer", "ViewerController", "SurfacePoint"]
+
+
+def __getattr__(name):
+    # The server imports viser; keep `import modaldef.viewer` light for controller-only use.
+    if name == "Viewer":
+        from .server import Viewer
+
+        return Viewer
+    raise AttributeError(name)

@@ -1,0 +1,92 @@
+"""`modaldef view` and `modaldef demo`: inputs, the printed URL, the cache, and Ctrl-C."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from modaldef.cli import demo as demo_cli
+from modaldef.cli.main import main
+from modaldef.errors import ModaldefWarning
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_view_a_model_file_prints_the_url(tmp_path, capsys, beam_model):
+    path = beam_model.save(tmp_path / "beam.npz")
+    code, out, err = run(capsys, "view", str(path), "--port", "0", "--duration", "0.3")
+    assert code == 0, err
+    assert "http://localhost:" in out and "stopped" in out
+    assert "precomputing" not in err
+
+
+def test_view_precomputes_a_shape_on_the_fly(capsys):
+    code, out, err = run(capsys, "view", "beam:1,0.1,0.1:6", "--fix-box", "-1", "-1", "-1", "1e-9", "1", "1",
+                         "--modes", "4", "--port", "0", "--duration", "0.1")
+    assert code == 0, err
+    assert "precomputing beam:1,0.1,0.1:6" in err and "eigen-decomposition" in err
+    assert "http://localhost:" in out
+
+
+def test_view_refuses_scenes_and_missing_models(tmp_path, capsys):
+    scene = tmp_path / "scene.toml"
+    scene.write_text("[scene]\n")
+    code, _, err = run(capsys, "view", str(scene))
+    assert code == 2 and "scenes are not supported" in err
+    code, _, err = run(capsys, "view", str(tmp_path / "nope.npz"))
+    assert code == 2 and "does not exist" in err
+    code, _, err = run(capsys, "view", "beam:1,0.1,0.1:6", "--fix-box", "-1", "-1", "-1", "1e-9", "1", "1",
+                       "--modes", "4", "--port", "0", "--duration", "0", "--dt", "0")
+    assert code == 2 and "--dt" in err
+
+
+def test_view_on_an_exposed_host_warns(tmp_path, capsys, beam_model):
+    path = beam_model.save(tmp_path / "beam.npz")
+    with pytest.warns(ModaldefWarning, match="anyone who can reach this machine"):
+        code, out, err = run(capsys, "view", str(path), "--host", "0.0.0.0", "--port", "0", "--duration", "0")
+    assert code == 0
+
+
+def test_demo_builds_fast_then_uses_the_cache(tmp_path, capsys):
+    t0 = time.perf_counter()
+    code, out, err = run(capsys, "demo", "--cache", str(tmp_path), "--precompute-only")
+    built = time.perf_counter() - t0
+    assert code == 0, err
+    path = tmp_path / os.path.basename(out.strip())
+    assert path.exists() and "precomputing the demo creature" in err
+    assert built < 10.0                                    # "within seconds" (about 1 s here)
+    code, out, err = run(capsys, "demo", "--cache", str(tmp_path), "--precompute-only")
+    assert code == 0 and "using cached" in err
+    model = demo_cli.demo_model(tmp_path)
+    assert model.n_render_vertices > 10_000 and len(model.fixed_nodes) > 0
+    assert model.frequencies_hz[0] < 10.0                  # soft: drags and pokes visibly bend it
+    # A damaged cache is rebuilt, not fatal.
+    path.write_bytes(b"not a model")
+    code, out, err = run(capsys, "demo", "--cache", str(tmp_path), "--precompute-only")
+    assert code == 0 and "rebuilding" in err
+    np.testing.assert_array_equal(demo_cli.demo_model(tmp_path).render_faces, model.render_faces)
+
+
+def test_ctrl_c_stops_cleanly(tmp_path, beam_model):
+    path = beam_model.save(tmp_path / "beam.npz")
+    proc = subprocess.Popen([sys.executable, "-m", "modaldef.cli.main", "view", str(path), "--port", "0"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        assert "http://localhost:" in line
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert "stopped" in out and "Traceback" not in err
