@@ -18,11 +18,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-sync_api = pytest.importorskip("playwright.sync_api")
+# A missing browser fails loudly (CI installs both); set MODALDEF_SKIP_BROWSER=1 to skip on purpose.
+if os.environ.get("MODALDEF_SKIP_BROWSER") == "1":
+    pytest.skip("MODALDEF_SKIP_BROWSER=1", allow_module_level=True)
+from playwright import sync_api  # noqa: E402  (pip: the package's test extra)
 
 CHROMIUM = os.environ.get("MODALDEF_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
 if not os.path.exists(CHROMIUM):
-    pytest.skip("needs a Chromium binary (apt-get install chromium)", allow_module_level=True)
+    raise RuntimeError("the browser tests need Debian's Chromium: apt-get install chromium "
+                       "(or set MODALDEF_SKIP_BROWSER=1 to skip them)")
 
 ARTIFACTS = Path(__file__).resolve().parents[1] / "artifacts" / "viewer"
 VIEWPORT = {"width": 900, "height": 560}
