@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import zipfile
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -16,6 +15,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .errors import ModelFileError
+from .fileio import atomic_savez
 
 FORMAT_NAME = "modaldef-model"
 FORMAT_VERSION = 1
@@ -169,17 +169,7 @@ class ModalModel:
         header = {"format": FORMAT_NAME, "format_version": FORMAT_VERSION, "mass": float(self.mass),
                   "volume": float(self.volume), "mass_rule": self.mass_rule, "meta": self.meta}
         arrays = {name: np.ascontiguousarray(getattr(self, name)) for name in _ARRAYS}
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".modaldef-", suffix=".npz", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez(fh, header=np.array(json.dumps(header)), **arrays)
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
-        return path
+        return atomic_savez(path, {"header": np.array(json.dumps(header)), **arrays})
 
 
 def load(path: str | os.PathLike) -> ModalModel:

@@ -19,7 +19,7 @@ import numpy as np
 
 from . import __version__
 from .eigen.solve import solve_modes
-from .errors import MeshError, OptionError
+from .errors import OptionError
 from .fem.assemble import assemble_mass, assemble_stiffness, pair_pattern, reduce_dofs
 from .fem.element import MASS_RULES
 from .fem.fixed import check_anchored, node_components, nodes_in_boxes, read_node_ids
@@ -182,7 +182,6 @@ def precompute(source, *, young: float = DEFAULTS["young"], poisson: float = DEF
                 remap = np.full(vol.n_nodes, -1, np.int64)
                 remap[used] = np.arange(len(used))
                 surface = SurfaceMesh(vol.nodes[used], remap[faces], source=vol.source)
-                tet_regions, tet_mats = None, None
                 vol = lattice_mesh(surface, lattice or DEFAULTS["lattice"])
                 node_map = None
         nodes, tets = vol.nodes, vol.tets

@@ -9,7 +9,6 @@ import modaldef
 from modaldef.fem.assemble import assemble_mass, assemble_stiffness
 from modaldef.fem.element import tet_volumes
 from modaldef.mesh.shapes import box, make_shape
-from tests.conftest import rigid_motions
 
 CLAMP_X0 = [(-1.0, -1.0, -1.0, 1e-9, 1.0, 1.0)]
 

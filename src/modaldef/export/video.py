@@ -7,14 +7,13 @@ imageio-ffmpeg (which ships its own ffmpeg).
 """
 from __future__ import annotations
 
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import ModaldefError
+from ..fileio import atomic_savez
 
 PALETTE = np.array([[0.85, 0.42, 0.30], [0.30, 0.55, 0.85], [0.45, 0.75, 0.40], [0.90, 0.75, 0.30],
                     [0.65, 0.45, 0.80], [0.35, 0.75, 0.75]])
@@ -22,17 +21,7 @@ PALETTE = np.array([[0.85, 0.42, 0.30], [0.30, 0.55, 0.85], [0.45, 0.75, 0.40], 
 
 def save_npz(path, rec: dict) -> Path:
     """Write the arrays atomically as an .npz readable with allow_pickle=False."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=".modaldef-", suffix=".npz", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez_compressed(fh, **{k: np.asarray(v) for k, v in rec.items()})
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return atomic_savez(path, {k: np.asarray(v) for k, v in rec.items()}, compressed=True)
 
 
 def _camera(rec: dict, spec: dict):
