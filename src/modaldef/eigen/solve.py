@@ -1,16 +1,46 @@
 """Generalized symmetric eigensolver K w = lambda M w for the lowest elastic modes.
 
-Strategy (a plain callable, selected by name): shift-invert with a sparse Cholesky of
-K - sigma M (sigma < 0, so the matrix is positive definite even for free bodies), with the
-rigid-body subspace (if any) projected out of the operator so that only elastic modes appear.
+Strategy (plain callables): shift-invert with one sparse Cholesky of K - sigma M (sigma < 0, so
+the matrix is positive definite even for free bodies) and a block Lanczos method that applies
+the inverse to many vectors per back-solve (:mod:`modaldef.eigen.lanczos`).  The rigid-body
+subspace of a free body, given by the caller, is kept out of the Krylov basis, so only elastic
+modes appear.  :func:`solve_modes_arpack` is the slower single-vector reference (scipy ``eigsh``).
 """
 from __future__ import annotations
 
+import time
+import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from threadpoolctl import threadpool_limits
+
+from ..errors import ModaldefWarning, OptionError
+from .lanczos import block_lanczos, relative_residuals
+
+# Thread pools: CHOLMOD's BLAS (system OpenBLAS) uses both cores for the factor and the
+# back-solves; the BLAS bundled with numpy/scipy is kept to one thread, because its idle
+# threads spin and slow the CHOLMOD calls that follow (measured on 2 cores: two numpy threads
+# made the block back-solves ~25% slower and the orthogonalization no faster).
+THREAD_LIMITS = {"libscipy_openblas": 1, "libopenblas": 2}
+
+# Block size of the Lanczos method (vectors per back-solve), chosen by measurement on a 200k-tet
+# box with 40 modes: a block back-solve costs ~0.2 s + ~0.01 s per vector there, but the Krylov
+# basis needed grows with the block (b=8: 248 vectors, 12: 312, 16: 368; b=1 ~120) and so does the
+# full reorthogonalization (~2 n N^2 flops); 8 to 12 is the flat optimum.
+DEFAULT_BLOCK = 8
+
+# sigma is moved (one more factorization, at most MAX_REFACTOR times) when it turns out more
+# than SIGMA_FAR times the lowest eigenvalue below it: the low modes would then be crowded
+# together in the shift-inverted spectrum (slow) and lose digits in lambda = sigma + 1/theta.
+SIGMA_FAR = 10.0
+# ... and then put at this fraction of the lowest eigenvalue, below it.
+SIGMA_FRACTION = 0.1
+MAX_REFACTOR = 2
 
 
 @dataclass
@@ -24,66 +54,249 @@ class EigenResult:
     info: dict = field(default_factory=dict)
 
 
-def factorize(A: sp.spmatrix):
-    """Return a callable solving A x = b for SPD A: CHOLMOD (supernodal) if available, else SuperLU."""
-    A = sp.csc_matrix(A)
+class _NotPositiveDefinite(Exception):
+    pass
+
+
+def _superlu(A: sp.csc_matrix):
+    # Symmetric mode with diagonal pivots: the LDU of an SPD matrix, with less fill than the
+    # default; all-positive pivots without row swaps prove A positive definite (inertia).
+    lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                   options={"SymmetricMode": True})
+    if not (np.array_equal(lu.perm_r, lu.perm_c) and np.all(lu.U.diagonal() > 0)):
+        raise _NotPositiveDefinite
+    return lu.solve
+
+
+def factorize(A: sp.spmatrix, backend: str = "auto"):
+    """Return (solve, backend_name): solve(B) = A^-1 B for SPD A (n, n), B (n,) or (n, b).
+
+    backend: 'cholmod' (supernodal, scikit-sparse), 'superlu' (scipy, slower) or 'auto'
+    (CHOLMOD if installed, else SuperLU with a warning).  Raises OptionError if A is not
+    positive definite.
+    """
+    A = sp.csc_matrix(A, dtype=np.float64)
+    if backend not in ("auto", "cholmod", "superlu"):
+        raise OptionError(f"unknown factorization backend {backend!r}; use 'auto', 'cholmod' or 'superlu'")
+    cholesky = None
+    if backend in ("auto", "cholmod"):
+        try:
+            from sksparse.cholmod import CholmodNotPositiveDefiniteError, cholesky
+        except ImportError:
+            if backend == "cholmod":
+                raise OptionError("backend 'cholmod' needs scikit-sparse: pip install 'scikit-sparse<0.5' "
+                                  "(it builds against libsuitesparse-dev)") from None
+            warnings.warn("scikit-sparse (CHOLMOD) is not installed: falling back to SuperLU, which is "
+                          "much slower and uses more memory; pip install 'scikit-sparse<0.5'",
+                          ModaldefWarning, stacklevel=3)
     try:
-        from sksparse.cholmod import cholesky
-    except ImportError:  # pragma: no cover - the dependency is required, but fail soft
-        lu = spla.splu(A)
-        return lu.solve, "superlu"
-    f = cholesky(A, mode="supernodal")
-    return f, "cholmod"
+        if cholesky is None:
+            return _superlu(A), "superlu"
+        try:
+            f = cholesky(A, mode="supernodal")
+        except CholmodNotPositiveDefiniteError:
+            raise _NotPositiveDefinite from None
+        return f, "cholmod"
+    except _NotPositiveDefinite:
+        raise OptionError("K - sigma M is not positive definite: sigma must lie below the lowest "
+                          "eigenvalue (and below 0 for a free body); leave sigma=None to choose it") from None
 
 
 def residuals(K, M, lam: np.ndarray, W: np.ndarray) -> np.ndarray:
     """Relative residuals ||K w - lam M w|| / (||K w|| + |lam| ||M w||) per column."""
-    KW = K @ W
-    MW = M @ W
-    num = np.linalg.norm(KW - MW * lam, axis=0)
-    den = np.linalg.norm(KW, axis=0) + np.abs(lam) * np.linalg.norm(MW, axis=0)
-    return num / np.where(den > 0, den, 1.0)
+    return relative_residuals(K @ W, M @ W, lam)
 
 
 def estimate_shift(K: sp.spmatrix, M: sp.spmatrix) -> float:
-    """A negative shift well below the lowest elastic eigenvalue, from a cheap scale estimate."""
+    """A negative shift, cheap first guess for sigma (no solve): -1e-4 x the median ratio
+    diag(K) / diag(M), of the order of the lowest eigenvalue of a compact body's usual meshes.
+
+    Only a guess: :func:`solve_modes` moves sigma closer if the eigenvalues turn out far above it.
+    """
     d = K.diagonal() / np.maximum(M.diagonal(), 1e-300)
-    return -1e-4 * float(np.median(d))
+    d = d[d > 0]
+    return -1e-4 * float(np.median(d)) if d.size else -1.0
+
+
+def _validate(K, M, n_modes, rigid_basis):
+    """Shapes and counts; returns (K, M) as CSR float64 and the M-orthonormal rigid basis or None."""
+    if not (sp.issparse(K) and sp.issparse(M)):
+        raise OptionError(f"K and M must be scipy sparse matrices, got {type(K).__name__} and {type(M).__name__}")
+    n = K.shape[0]
+    if K.shape != (n, n) or M.shape != (n, n):
+        raise OptionError(f"K and M must be square and of the same shape, got {K.shape} and {M.shape}")
+    if isinstance(n_modes, bool) or not isinstance(n_modes, (int, np.integer)):
+        raise OptionError(f"n_modes must be an integer, got {n_modes!r}")
+    K = sp.csr_matrix(K, dtype=np.float64)
+    M = sp.csr_matrix(M, dtype=np.float64)
+    R = None
+    if rigid_basis is not None and np.asarray(rigid_basis).size:
+        R = np.asarray(rigid_basis, dtype=np.float64)
+        if R.ndim != 2 or R.shape[0] != n:
+            raise OptionError(f"rigid_basis must be (n_dofs, n_rigid) = ({n}, r), got {R.shape}")
+        # Re-orthonormalize in M (cheap, r columns): only its span matters.
+        MR = M @ R
+        G = (R.T @ MR + (R.T @ MR).T) / 2
+        ev = np.linalg.eigvalsh(G)
+        if ev[0] <= 1e-10 * ev[-1]:
+            raise OptionError(f"rigid_basis columns are linearly dependent (M-Gram eigenvalues {ev[0]:.3g} .. {ev[-1]:.3g})")
+        L = np.linalg.cholesky(G)
+        R = np.asfortranarray(sla.solve_triangular(L, R.T, lower=True).T)
+    r = 0 if R is None else R.shape[1]
+    if n_modes < 1:
+        raise OptionError(f"n_modes must be at least 1, got {n_modes}")
+    if n_modes >= n - r:
+        extra = f" of which {r} are rigid-body motions" if r else ""
+        raise OptionError(f"asked for {n_modes} modes but the mesh has only {n - r} free DOFs "
+                          f"({n} DOFs{extra}); ask for at most {max(n - r - 1, 0)} modes or refine the mesh")
+    return K, M, R
 
 
 def solve_modes(K: sp.spmatrix, M: sp.spmatrix, n_modes: int, *, rigid_basis: np.ndarray | None = None,
-                sigma: float | None = None, tol: float = 1e-12, progress=None) -> EigenResult:
+                sigma: float | None = None, tol: float = 1e-10, block_size: int | None = None,
+                max_basis: int | None = None, backend: str = "auto",
+                progress: Callable[[float, str], None] | None = None, seed: int = 0) -> EigenResult:
     """Lowest `n_modes` elastic eigenpairs of K w = lambda M w (K, M: (n, n) sparse SPD/PSD).
 
-    rigid_basis: (n, r) M-orthonormal basis of the null space of K (free bodies), projected out.
+    rigid_basis: (n, r) M-orthonormal basis of the null space of K (free bodies); the returned
+    modes are M-orthogonal to it and none of them is rigid.  sigma: shift (below the lowest
+    eigenvalue, and < 0 for a free body); None chooses it.  tol: the relative residual every
+    returned pair reaches (or 10x its round-off level, if larger: a slender beam's first modes
+    sit far below the top of the spectrum).  block_size: vectors per back-solve (default
+    DEFAULT_BLOCK).  max_basis: Krylov basis size before a thick restart (memory: 2 x n x
+    max_basis doubles; default max(2.5 n_modes, n_modes + 20 block_size), at most ~1 GB).  backend:
+    'auto', 'cholmod' or 'superlu'.  progress(fraction, message) is called now and then.
+    seed: of the random start block (results are reproducible).
+
+    Returns eigenvalues (n_modes,) ascending, vectors (n, n_modes) with V^T M V = I, residuals
+    (n_modes,).  Repeated eigenvalues come out as an M-orthonormal basis of the eigenspace: the
+    cluster of the last wanted eigenvalue is converged whole (info['n_cluster'] counts it; if it
+    extends past n_modes, info['cluster_split'] is True and only n_modes columns are returned).
+    info: backend, sigma (the shift used), factor_s, solve_s (all but factoring), n_backsolves
+    (vectors), n_blocks = iterations (multi-column back-solves), block_size, basis_size,
+    n_restarts, n_factorizations (> 1 when sigma was moved), converged, roundoff_limited (some
+    residual could not reach tol; it is then within 10x of its round-off level, given in
+    residual_floors, which are 0 where not needed), and the Lanczos time split (backsolve_s,
+    orthogonalize_s, check_s).
     """
+    t_start = time.perf_counter()
+    K, M, R = _validate(K, M, n_modes, rigid_basis)
+    b = int(block_size or DEFAULT_BLOCK)
+    if b < 1:
+        raise OptionError(f"block_size must be at least 1, got {block_size}")
+    if tol <= 0:
+        raise OptionError(f"tol must be positive, got {tol}")
+    auto_sigma = sigma is None
+    sigma = float(estimate_shift(K, M) if auto_sigma else sigma)
+
+    shown = [0.0]
+
+    def report(frac: float, msg: str) -> None:
+        # Never backwards, even when a refactorization starts the Lanczos run over.
+        if progress is not None:
+            shown[0] = max(shown[0], float(frac))
+            progress(shown[0], msg)
+
+    with threadpool_limits(limits=THREAD_LIMITS):
+        factor_s = 0.0
+        n_fact = 0
+        start = None
+        totals = {"n_blocks": 0, "n_backsolves": 0}
+        while True:
+            t = time.perf_counter()
+            for attempt in range(6):
+                try:
+                    solve, used = factorize(K - sigma * M, backend)
+                    break
+                except OptionError:
+                    # An automatic sigma too close to 0 for a free body (round-off makes
+                    # K - sigma M indefinite): move it away; a user's sigma is refused.
+                    if not auto_sigma or attempt == 5:
+                        raise
+                    sigma *= 1e3
+            factor_s += time.perf_counter() - t
+            n_fact += 1
+            report(0.15, f"factorized K - sigma M ({used}, {factor_s:.1f} s)")
+            new_sigma: list[float] = []
+
+            def far(lam_ritz: np.ndarray, sigma=sigma, n_fact=n_fact, new_sigma=new_sigma) -> bool:
+                # Ritz values are upper bounds of the eigenvalues: if even the lowest sits far
+                # above |sigma|, move sigma (unless near-zero eigenvalues say this is a free body
+                # without a rigid basis, where sigma must stay clear of 0).
+                lo, hi = float(lam_ritz[0]), float(lam_ritz[-1])
+                if n_fact <= MAX_REFACTOR and -sigma > SIGMA_FAR * lo and lo > 1e-6 * hi:
+                    new_sigma.append(-SIGMA_FRACTION * lo)
+                    return True
+                return False
+
+            res = block_lanczos(solve, K, M, sigma, n_modes, rigid=R, block_size=b, max_basis=max_basis,
+                                tol=tol, rng=np.random.default_rng(seed), start=start,
+                                progress=lambda f, msg: report(0.15 + 0.84 * f, msg), give_up=far)
+            for key in totals:
+                totals[key] += res.info[key]
+            if not res.info["gave_up"]:
+                break
+            if not auto_sigma:
+                warnings.warn(f"sigma={sigma:.4g} is far below the lowest eigenvalue (~{res.eigenvalues[0]:.4g} "
+                              f"or less): moved to {new_sigma[0]:.4g} for speed and accuracy",
+                              ModaldefWarning, stacklevel=2)
+            # Refactor, starting from the Ritz vectors found so far.
+            sigma = new_sigma[0]
+            start = res.vectors
+            del solve
+
+    lam, V, r = res.eigenvalues[:n_modes], res.vectors[:, :n_modes], res.residuals[:n_modes]
+    info = dict(res.info)
+    info.pop("gave_up", None)
+    info.update(totals, iterations=totals["n_blocks"], backend=used, sigma=sigma, factor_s=factor_s,
+                n_factorizations=n_fact,
+                residual_floors=res.floors[:n_modes],
+                solve_s=time.perf_counter() - t_start - factor_s,
+                cluster_split=bool(info["n_cluster"] > n_modes))
+    if not info["converged"]:
+        warnings.warn(f"eigensolver stopped before convergence: largest residual {r.max():.2e} > tol {tol:.1e} "
+                      f"(round-off level {res.floors[:n_modes].max():.1e})", ModaldefWarning, stacklevel=2)
+    report(1.0, f"{n_modes} modes in {time.perf_counter() - t_start:.1f} s")
+    return EigenResult(lam, np.ascontiguousarray(V), r, info)
+
+
+def solve_modes_arpack(K: sp.spmatrix, M: sp.spmatrix, n_modes: int, *, rigid_basis: np.ndarray | None = None,
+                       sigma: float | None = None, tol: float = 1e-12, backend: str = "auto") -> EigenResult:
+    """Reference strategy: scipy ``eigsh`` shift-invert (one back-solve per Lanczos vector).
+
+    Same contract as :func:`solve_modes`, several times slower; kept for comparisons.
+    """
+    t_start = time.perf_counter()
+    K, M, R = _validate(K, M, n_modes, rigid_basis)
     n = K.shape[0]
     if sigma is None:
         sigma = estimate_shift(K, M)
-    solve, backend = factorize(K - sigma * M)
-    R = rigid_basis if rigid_basis is not None and rigid_basis.shape[1] else None
-    MR = M @ R if R is not None else None
+    with threadpool_limits(limits=THREAD_LIMITS):
+        t = time.perf_counter()
+        solve, backend = factorize(K - sigma * M, backend)
+        factor_s = time.perf_counter() - t
+        MR = M @ R if R is not None else None
+        n_solves = [0]
 
-    def opinv(b):
-        # ARPACK's shift-invert mode needs (K - sigma M)^-1 b; projecting the result onto the
-        # M-complement of the rigid modes keeps the operator M-self-adjoint and sends rigid
-        # directions to eigenvalue 0 of the operator (lambda = inf), so they never appear.
-        y = np.asarray(solve(np.asarray(b).ravel())).ravel()
-        if R is not None:
-            y = y - R @ (MR.T @ y)
-        return y
+        def opinv(b):
+            # Projecting onto the M-complement of the rigid modes keeps the operator M-self-adjoint
+            # and sends rigid directions to eigenvalue 0 of the operator, so they never appear.
+            n_solves[0] += 1
+            y = np.asarray(solve(np.asarray(b).ravel())).ravel()
+            if R is not None:
+                y = y - R @ (MR.T @ y)
+            return y
 
-    op = spla.LinearOperator((n, n), matvec=opinv, dtype=np.float64)
-    ncv = min(n - 1, max(2 * n_modes + 1, n_modes + 20))
-    lam, V = spla.eigsh(K, k=n_modes, M=M, sigma=sigma, which="LM", OPinv=op, tol=tol, ncv=ncv)
-    order = np.argsort(lam)
-    lam, V = lam[order], V[:, order]
-    # M-orthonormalize exactly, then Rayleigh-Ritz in the subspace: clean bases for repeated
-    # eigenvalues and eigenvalues accurate to round-off.
-    G = V.T @ (M @ V)
-    L = np.linalg.cholesky((G + G.T) / 2)
-    V = np.linalg.solve(L, V.T).T
-    H = V.T @ (K @ V)
-    lam, Q = np.linalg.eigh((H + H.T) / 2)
-    V = V @ Q
-    return EigenResult(lam, V, residuals(K, M, lam, V), {"backend": backend, "sigma": sigma})
+        op = spla.LinearOperator((n, n), matvec=opinv, dtype=np.float64)
+        ncv = min(n - 1, max(2 * n_modes + 1, n_modes + 20))
+        lam, V = spla.eigsh(K, k=n_modes, M=M, sigma=sigma, which="LM", OPinv=op, tol=tol, ncv=ncv)
+        # M-orthonormalize exactly, then Rayleigh-Ritz in the subspace.
+        G = V.T @ (M @ V)
+        L = np.linalg.cholesky((G + G.T) / 2)
+        V = np.linalg.solve(L, V.T).T
+        H = V.T @ (K @ V)
+        lam, Q = np.linalg.eigh((H + H.T) / 2)
+        V = V @ Q
+    info = {"backend": backend, "sigma": sigma, "factor_s": factor_s, "n_backsolves": n_solves[0],
+            "solve_s": time.perf_counter() - t_start - factor_s}
+    return EigenResult(lam, V, residuals(K, M, lam, V), info)
