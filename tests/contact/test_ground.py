@@ -22,7 +22,7 @@ def _run(sc, n, every=1, fn=None):
 
 
 def test_drop_no_penetration_comes_to_rest_no_energy_gain():
-    # frictionless: with the clamped friction heuristic a resting box keeps a mm/s jitter (see docs)
+    # frictionless (frictional rest: test_rest.py)
     sc = Scene.from_dict(scene([box([0, 0, 0.4], orientation=[0.96, 0.2, 0.1, 0.0])], friction=0.0,
                                penetration_tolerance=TOL, dt=4e-3))
     gaps = _run(sc, 750, fn=lambda s: s.min_ground_gap())            # 3 s: fall, bounce, settle
@@ -50,7 +50,9 @@ def test_fast_body_does_not_tunnel_through_the_ground():
 
 
 def _bounce_height(young, damping):
-    sc = Scene.from_dict(scene([box([0, 0, 0.35], young=young, damping=damping, modes=6)], friction=0.0,
+    # a flat landing excites the symmetric (compressional) modes, which the lowest 6 modes of a cube
+    # (bending, shear) do not hold: with 6 the rebound would hang on how round-off breaks the symmetry
+    sc = Scene.from_dict(scene([box([0, 0, 0.35], young=young, damping=damping, modes=20)], friction=0.0,
                                penetration_tolerance=TOL))
     z = np.array(_run(sc, 700, fn=lambda s: s.positions[0, 2]))
     hit = int(np.argmin(z[:400]))

@@ -14,7 +14,7 @@ from ..rigid.state import BodySet, State
 from .aabb import AABBTree, build_tree, face_boxes, query_pairs, refit
 from .cluster import cluster
 from .contacts import Contacts
-from .narrow import normals, vertex_face_gaps, vertex_face_incidence
+from .narrow import edge_neighbours, normals, pseudo_normals, vertex_face_gaps, vertex_face_incidence
 
 
 @dataclass(frozen=True)
@@ -28,22 +28,25 @@ class Ground:
 
 @dataclass(frozen=True)
 class CollisionModel:
-    """Frozen collision data of a scene: one AABB tree (topology) and vertex-face incidence per body."""
+    """Frozen collision data of a scene: per body one AABB tree (topology), the vertex-face incidence
+    and the faces' edge neighbours."""
 
     trees: tuple
     incidence: tuple
     grounds: tuple
     body_pairs: bool = True
+    neighbours: tuple = ()
 
 
 def collision_model(bodies: BodySet, grounds=(), body_pairs: bool = True) -> CollisionModel:
     """Build each body's tree on its rest render surface."""
-    trees, inc = [], []
+    trees, inc, nbr = [], [], []
     for b in bodies.bodies:
         lo, hi = face_boxes(b.render_rest, b.faces)
         trees.append(build_tree(lo, hi))
         inc.append(vertex_face_incidence(b.faces, b.n_render))
-    return CollisionModel(tuple(trees), tuple(inc), tuple(grounds), body_pairs)
+        nbr.append(edge_neighbours(b.faces))
+    return CollisionModel(tuple(trees), tuple(inc), tuple(grounds), body_pairs, tuple(nbr))
 
 
 @dataclass
@@ -57,9 +60,12 @@ class Geometry:
     _normals: dict = field(default_factory=dict)
 
     def normals(self, cm: CollisionModel, bodies: BodySet, b: int):
-        """(face area vectors, unit vertex normals) of body b, computed once per state."""
+        """(face area vectors, unit vertex normals, (unit face normals, angle-weighted vertex normals,
+        edge neighbours)) of body b, computed once per state."""
         if b not in self._normals:
-            self._normals[b] = normals(self.verts[b], bodies.bodies[b].faces, cm.incidence[b])
+            faces = bodies.bodies[b].faces
+            fa, vn = normals(self.verts[b], faces, cm.incidence[b])
+            self._normals[b] = (fa, vn, pseudo_normals(self.verts[b], faces, fa) + (cm.neighbours[b],))
         return self._normals[b]
 
 
@@ -126,8 +132,8 @@ def pair_contacts(bodies: BodySet, cm: CollisionModel, geom: Geometry, a: int, b
     if not len(fa_ids):
         return Contacts.empty()
     A, Bd = bodies.bodies[a], bodies.bodies[b]
-    area_a, vn_a = geom.normals(cm, bodies, a)
-    area_b, vn_b = geom.normals(cm, bodies, b)
+    area_a, vn_a, pseudo_a = geom.normals(cm, bodies, a)
+    area_b, vn_b, pseudo_b = geom.normals(cm, bodies, b)
     # per-vertex areas (a third of the incident face areas) weight the cluster normals
     va_w = cm.incidence[a] @ np.linalg.norm(area_a, axis=1) / 6.0
     vb_w = cm.incidence[b] @ np.linalg.norm(area_b, axis=1) / 6.0
@@ -135,7 +141,7 @@ def pair_contacts(bodies: BodySet, cm: CollisionModel, geom: Geometry, a: int, b
     parts = []
     # vertices of a against faces of b
     r = vertex_face_gaps(geom.verts[a], vn_a, va_w, geom.verts[b], Bd.faces, vn_b,
-                         A.faces[fa_ids].ravel(), np.repeat(fb_ids, 3), margin)
+                         A.faces[fa_ids].ravel(), np.repeat(fb_ids, 3), margin, pseudo_b)
     if r is not None:
         v, f, w, q, n, gap, wt = r
         c = _vertex_contact(v, a, b, Bd.faces[f], w, q, n, gap, np.full(len(v), mu), np.full(len(v), -1))
@@ -143,7 +149,7 @@ def pair_contacts(bodies: BodySet, cm: CollisionModel, geom: Geometry, a: int, b
         parts.append(c)
     # vertices of b against faces of a, flipped to "a vs b"
     r = vertex_face_gaps(geom.verts[b], vn_b, vb_w, geom.verts[a], A.faces, vn_a,
-                         Bd.faces[fb_ids].ravel(), np.repeat(fa_ids, 3), margin)
+                         Bd.faces[fb_ids].ravel(), np.repeat(fa_ids, 3), margin, pseudo_a)
     if r is not None:
         v, f, w, q, n, gap, wt = r
         m = len(v)

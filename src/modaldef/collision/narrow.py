@@ -1,8 +1,11 @@
 """Object-object narrow phase: vertex / triangle closest points, signed gaps, overlap normals.
 
 For two bodies A and B, every render vertex of A near a triangle of B (from the AABB pairs) gets
-its closest point on B; it is inside B when it lies behind B's surface there (the interpolated
-vertex normal at the closest point, a pseudo-normal at edges and corners).  The contact normal of
+its closest point on B; it is inside B when it lies behind B's surface there, judged by the
+pseudo-normal of the feature the closest point lies on (Baerentzen & Aanaes 2005): the face normal
+inside a face, the sum of the two face normals on an edge, the angle-weighted normal at a vertex.
+With these the sign is exact for a closed surface (an interpolated vertex normal is not, in general,
+at edges and corners).  The contact normal of
 a pair is the discrete gradient of the overlap volume: n = normalize(n_B(c) - n_A(v)), the
 direction in which moving A out of B removes overlap fastest (for the overlapping volume V,
 dV/dx_A = integral of n_A over the part of A's surface inside B = - integral of n_B over the part of
@@ -75,8 +78,82 @@ def normals(vertices: np.ndarray, faces: np.ndarray, incidence: sp.csr_matrix):
     return fa, vn
 
 
-def vertex_face_gaps(verts_a, vn_a, area_a, verts_b, faces_b, vn_b, cand_vert, cand_face, margin):
+def edge_neighbours(faces: np.ndarray) -> np.ndarray:
+    """(n_faces, 3) int64: the face across the edge opposite each corner (-1 on a boundary edge)."""
+    n = len(faces)
+    a = np.roll(faces, -1, axis=1).ravel()          # edge opposite corner k: (k+1, k+2)
+    b = np.roll(faces, -2, axis=1).ravel()
+    key = np.minimum(a, b) * np.int64(faces.max() + 1) + np.maximum(a, b)
+    slot = np.arange(3 * n)
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    out = np.full(3 * n, -1, np.int64)
+    same = np.nonzero(ks[1:] == ks[:-1])[0]
+    i, j = order[same], order[same + 1]
+    out[i], out[j] = slot[j] // 3, slot[i] // 3
+    return out.reshape(n, 3)
+
+
+def pseudo_normals(vertices: np.ndarray, faces: np.ndarray, face_area: np.ndarray):
+    """Unit face normals (n_faces, 3) and angle-weighted unit vertex normals (n_verts, 3), from the
+    face area vectors (normal times twice the area)."""
+    fn = face_area / np.maximum(np.linalg.norm(face_area, axis=1, keepdims=True), 1e-300)
+    tri = vertices[faces]
+    vn = np.zeros((len(vertices), 3))
+    for k in range(3):
+        e1 = tri[:, (k + 1) % 3] - tri[:, k]
+        e2 = tri[:, (k + 2) % 3] - tri[:, k]
+        ang = np.arctan2(np.linalg.norm(np.cross(e1, e2), axis=1), np.einsum("ij,ij->i", e1, e2))
+        for c in range(3):
+            vn[:, c] += np.bincount(faces[:, k], ang * fn[:, c], minlength=len(vertices))
+    vn /= np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
+    return fn, vn
+
+
+def inside_sign_normals(w: np.ndarray, face: np.ndarray, faces: np.ndarray, face_normals: np.ndarray,
+                        vertex_pseudo: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
+    """(m, 3) pseudo-normals at closest points with barycentric weights w (m, 3) on `face` (m,):
+    the closest-point routine writes exact zeros outside the feature it lands on."""
+    zero = w == 0.0
+    nz = zero.sum(axis=1)
+    out = face_normals[face].copy()
+    e = np.nonzero(nz == 1)[0]
+    if len(e):
+        k = np.argmax(zero[e], axis=1)
+        other = neighbours[face[e], k]
+        out[e] += np.where((other >= 0)[:, None], face_normals[np.maximum(other, 0)], face_normals[face[e]])
+    v = np.nonzero(nz == 2)[0]
+    if len(v):
+        k = np.argmax(~zero[v], axis=1)
+        out[v] = vertex_pseudo[faces[face[v], k]]
+    return out
+
+
+def _nearest(p, cv, cf, verts_b, faces_b):
+    """For (vertex, face) pairs: per vertex the nearest face's (vertex ids, faces, weights, closest
+    points, squared distances)."""
+    tri = verts_b[faces_b[cf]]
+    q, w = closest_point_triangle(p[cv], tri[:, 0], tri[:, 1], tri[:, 2])
+    d = p[cv] - q
+    d2 = np.einsum("ij,ij->i", d, d)
+    # nearest face per vertex: sort by (vertex, distance), keep the first of each vertex
+    order = np.lexsort((d2, cv))
+    first = np.ones(len(order), bool)
+    first[1:] = cv[order[1:]] != cv[order[:-1]]
+    sel = order[first]
+    return cv[sel], cf[sel], w[sel], q[sel], d2[sel]
+
+
+def vertex_face_gaps(verts_a, vn_a, area_a, verts_b, faces_b, vn_b, cand_vert, cand_face, margin,
+                     pseudo_b=None, chunk: int = 1 << 20):
     """For candidate (vertex of A, face of B) pairs: per vertex of A its closest point on B.
+
+    pseudo_b: (face unit normals, angle-weighted vertex normals, edge neighbours) of B for the
+    inside test (None: the interpolated vertex normal, inexact at edges and corners).  The
+    candidates come from face boxes, so a vertex's nearest candidate need not be its nearest point
+    on B: a vertex that reads as inside and further than `margin` from every candidate (truly deep,
+    or behind the plane of a far face while its own near faces were not asked) is measured again
+    against all of B's faces.
 
     Returns (vert (m,), face (m,), weights (m, 3) on face_b's corners, closest (m, 3), normal (m, 3),
     gap (m,), weight (m,)) for vertices within `margin` of B (gap < 0: inside B); the normal points
@@ -84,22 +161,32 @@ def vertex_face_gaps(verts_a, vn_a, area_a, verts_b, faces_b, vn_b, cand_vert, c
     """
     if not len(cand_vert):
         return None
-    key = np.unique(cand_vert * np.int64(len(faces_b)) + cand_face)
-    cv, cf = key // len(faces_b), key % len(faces_b)
-    p = verts_a[cv]
-    tri = verts_b[faces_b[cf]]
-    q, w = closest_point_triangle(p, tri[:, 0], tri[:, 1], tri[:, 2])
-    d2 = np.einsum("ij,ij->i", p - q, p - q)
-    # nearest face per vertex: sort by (vertex, distance), keep the first of each vertex
-    order = np.lexsort((d2, cv))
-    first = np.ones(len(order), bool)
-    first[1:] = cv[order[1:]] != cv[order[:-1]]
-    sel = order[first]
-    cv, cf, w, q, d2 = cv[sel], cf[sel], w[sel], q[sel], d2[sel]
-    p = verts_a[cv]
+    nf = len(faces_b)
+    key = np.unique(cand_vert * np.int64(nf) + cand_face)
+    cv, cf, w, q, d2 = _nearest(verts_a, key // nf, key % nf, verts_b, faces_b)
+
+    def inside_of(cv, cf, w, q):
+        if pseudo_b is None:
+            sn = np.einsum("ij,ijk->ik", w, vn_b[faces_b[cf]])
+        else:
+            sn = inside_sign_normals(w, cf, faces_b, *pseudo_b)
+        return np.einsum("ij,ij->i", verts_a[cv] - q, sn) < 0
+
+    inside = inside_of(cv, cf, w, q)
+    deep = np.nonzero(inside & (d2 > margin * margin))[0]
+    if len(deep):
+        # measure the deep ones against every face (in chunks of `chunk` pairs)
+        per = max(1, chunk // nf)
+        parts = []
+        for s in range(0, len(deep), per):
+            ids = cv[deep[s:s + per]]
+            parts.append(_nearest(verts_a, np.repeat(ids, nf), np.tile(np.arange(nf), len(ids)),
+                                  verts_b, faces_b))
+        dv, dfc, dw, dq, dd2 = (np.concatenate(x) for x in zip(*parts))
+        cf[deep], w[deep], q[deep], d2[deep] = dfc, dw, dq, dd2
+        inside[deep] = inside_of(dv, dfc, dw, dq)
     nb = np.einsum("ij,ijk->ik", w, vn_b[faces_b[cf]])
     nb /= np.maximum(np.linalg.norm(nb, axis=1, keepdims=True), 1e-300)
-    inside = np.einsum("ij,ij->i", p - q, nb) < 0
     n = nb - vn_a[cv]
     nn = np.linalg.norm(n, axis=1, keepdims=True)
     n = np.where(nn > 1e-12, n / np.maximum(nn, 1e-300), nb)

@@ -3,14 +3,24 @@
 Two stages per (sub)step, both complementarity problems solved as convex QPs (contact.lcp):
 - velocity stage: non-negative normal impulses so that no contact leaves with a negative normal
   velocity (w = K_imp lam + v_n >= 0, lam >= 0, lam w = 0), joints' relative velocity set to zero;
-  no restitution coefficient: rebound comes from the elastic modes the impulse excites;
+  no restitution coefficient: rebound comes from the elastic modes the impulse excites; friction
+  impulses within mu times the normal impulses;
 - force stage: non-negative normal forces held over the step so that no contact accelerates inward.
   It is posed exactly over the step, as DESIGN.md section 5 asks of constraints: with the
   unconstrained end-of-step gaps e (closed form, `motion.advance`) and the end-of-step response
   K_pos of held forces (rigid h^2/2, modal hold gain G), gap_end = K_pos f + e >= 0, f >= 0,
   f gap_end = 0: the integral of the contact acceleration over the step, so resting contact stays
   on the surface instead of drifting through it.  Joints: gap_end = 0 (no drift).
-Friction (contact.friction) acts on the tangential velocity at the end of the step.
+  Friction in the force stage: the step's friction is found as one held force against the slip
+  at the end of the step (clamped or Coulomb, within mu f_n), and a sticking contact receives it as
+  two parts inside its budget: an impulse at the start that stops its slip there and a held rest
+  that keeps the point in place over the step.  Its point then neither moves nor creeps, so its
+  (possibly large) static friction does no work; delivered as one held force, the point would creep
+  by h v0/2 a step and the static friction would pump energy in and out (the mm/s jitter of a body
+  resting under clamped friction).  A sliding contact keeps the held force.  When every loaded
+  contact sticks (rest), normal forces and friction are one QP (`_stick_solve`); otherwise normal
+  and friction problems alternate (staggered projections).
+Friction (contact.friction) never adds energy in either stage.
 """
 from __future__ import annotations
 
@@ -66,10 +76,7 @@ def _solve(prob: ContactProblem, Kn, cn, Kt, ct, Knt, Ktn, friction_model: str, 
     for it in range(iters if friction_model == "coulomb" else 2):
         ln = lam_n[prob.fric]
         vt = ct + Ktn @ lam_n
-        if friction_model == "coulomb":
-            new_t = fr.cone_qp(Kt, vt, ln, prob.mu, solver)
-        else:
-            new_t = fr.clamped(Kt, vt, ln, prob.mu)
+        new_t = _friction(friction_model, Kt, vt, prob.mu * np.maximum(ln, 0.0), solver, 0.5)
         new_n = solver(Kn, cn + Knt @ new_t, lo, up)
         change = np.linalg.norm(new_t - lam_t) + np.linalg.norm(new_n - lam_n)
         scale = np.linalg.norm(new_t) + np.linalg.norm(new_n) + 1e-300
@@ -103,48 +110,196 @@ def velocity_stage(bodies, state, contacts, joint_rows, friction_model: str, sol
     return apply_impulse(bodies, state, lin, lam), lam_n[:m]
 
 
-def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows, friction_model: str,
-                solver, inertial: bool = False):
-    """Held contact and joint forces over the next h [s] (see the module docstring).
+def _friction(friction_model: str, K, c, radius, solver, alpha):
+    if friction_model == "coulomb":
+        return fr.cone_qp(K, c, radius, solver, alpha)
+    return fr.clamped(K, c, radius, alpha)
 
-    ext = (F, tau, g) the other held forces.  Returns ((F, tau, g) of the constraint forces, normal
-    forces (m,))."""
+
+def _split(total, budget, K1, v0, h):
+    """(start impulses, held forces), each (2m,), delivering the held friction `total` (2m,) of a
+    step: contacts inside their disk (sticking) whose start slip the budget can stop get the impulse
+    that stops it and hold the rest (both parts inside the disk), so the point neither moves nor
+    creeps over the step; the others keep `total` as a held force."""
+    mf = len(budget)
+    mag = np.hypot(total[:mf], total[mf:])
+    stick = (budget > 0) & (mag < budget * (1 - 1e-6))
+    imp = np.zeros(2 * mf)
+    for _ in range(mf):
+        idx = np.nonzero(stick)[0]
+        if not len(idx):
+            return np.zeros(2 * mf), total
+        rows = np.concatenate([idx, mf + idx])
+        imp[:] = 0.0
+        imp[rows] = fr.stop(K1[np.ix_(rows, rows)], v0[rows])
+        held = total - imp / h
+        fits = (np.hypot(imp[:mf], imp[mf:]) <= h * budget) & (np.hypot(held[:mf], held[mf:]) <= budget)
+        if np.all(fits[idx]):
+            return imp, held
+        stick &= fits
+    return np.zeros(2 * mf), total
+
+
+def _stick_solve(Kp, Ki, K1, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_tol, n_facets: int = 16,
+                 tries: int = 3, reg: float = 1e-6):
+    """(normal forces, held friction, friction impulses) when every loaded contact sticks, or None.
+
+    Sticking is linear: the impulse that stops each loaded contact's start slip, then one QP for the
+    normal forces (gap_end >= 0) and the held friction (the points do not move over the step)
+    together, each contact's friction inside a polygon inscribed in its Coulomb disk (linear in
+    its normal force).  When no friction ends on its polygon, the solution is the sticking one
+    exactly (an unloaded contact may be lifted by at most mu times its slip: checked against
+    gap_tol, as is a contact that reaches its polygon and slips); otherwise None, and the staggered
+    iterations take over.  This is the resting case."""
+    nn, mf = len(e), len(fric)
+    n = nn + 2 * mf
+    P = fr.polygon(n_facets)
+    shrink = np.cos(np.pi / n_facets)
+    A = np.zeros((mf * n_facets, n))
+    r = np.arange(mf * n_facets)
+    ci = np.repeat(np.arange(mf), n_facets)
+    A[r, nn + ci] = np.tile(P[:, 0], mf)
+    A[r, nn + mf + ci] = np.tile(P[:, 1], mf)
+    A[r, np.asarray(fric)[ci]] = -np.repeat(mu, n_facets) * shrink
+    inf = np.full(2 * mf, np.inf)
+    # statically indeterminate contacts (more rows than freedoms): a small compliance picks the
+    # least-norm forces, spread over the contacts rather than at the corners of their cones
+    Kreg = Kp + reg * float(np.max(np.diag(Kp))) * np.eye(n)
+    S = lam_n[fric] > 0
+    for _ in range(tries):
+        # the loaded contacts' start slip is stopped (the unloaded have no budget for it)
+        idx = np.nonzero(S)[0]
+        rt = np.concatenate([idx, mf + idx])
+        imp = np.zeros(2 * mf)
+        if len(idx):
+            imp[rt] = fr.stop(K1[np.ix_(rt, rt)], v0[rt])
+        c = np.concatenate([e + Ki[:nn, nn:] @ imp, dx + Ki[nn:, nn:] @ imp])
+        lam = solver(Kreg, c, np.concatenate([lo, -inf]), np.concatenate([up, inf]), A, np.zeros(len(A)))
+        new_n, held = lam[:nn], lam[nn:]
+        # contacts carrying less than the solver's tolerance are unloaded (no friction)
+        loaded = new_n[fric] > 1e-7 * max(float(np.max(np.abs(new_n))), 1e-300)
+        budget = np.where(loaded, mu * np.maximum(new_n[fric], 0.0), 0.0)
+        if not np.any(S & ~loaded):
+            break
+        S = S & loaded
+    else:
+        return None
+    # a contact whose friction ends on its polygon may slip; the relaxation then lifts it by mu
+    # times its slip over the step: within gap_tol that is round-off, beyond it the sticking
+    # assumption fails (it is sliding)
+    slip = Kreg[nn:] @ lam + c[nn:]
+    lift = mu * np.hypot(slip[:mf], slip[mf:])
+    tot = imp + h * held
+    fits = (np.hypot(tot[:mf], tot[mf:]) <= h * budget * (1 + 1e-9)) & \
+        (np.hypot(imp[:mf], imp[mf:]) <= h * budget * (1 + 1e-9))
+    ok = np.where(loaded, fits, True) & (lift <= gap_tol)
+    if not np.all(ok):
+        return None
+    held = np.where(np.concatenate([loaded, loaded]), held, 0.0)
+    return new_n, held, imp
+
+
+def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows, friction_model: str,
+                solver, inertial: bool = False, iters: int = 12, gap_tol: float = np.inf, slop: float = 0.0):
+    """Held contact and joint forces over the next h [s], and friction impulses at its start (see
+    the module docstring).
+
+    ext = (F, tau, g) the other held forces.  Returns ((F, tau, g) of the held constraint forces,
+    normal forces (m,), the start state: `state` with the friction impulses applied (`state` itself
+    when there are none); advance the start state with the held forces.  gap_tol [m]: when the end
+    gaps of the contacts miss their linear prediction by more (the rotation over the step is not
+    linear in the torque: fast spins), the normal forces are re-solved with the miss added (two
+    Newton corrections at most).  slop [m]: penetrations at the start shallower than this are held
+    where they are rather than pushed out (no energy gain at rest)."""
     from ..rigid.motion import advance
+    from .rows import apply_impulse
 
     nj = 0 if joint_rows is None else len(joint_rows)
     n_modes = state.modal.shape[1]
     if len(contacts) == 0 and nj == 0:
         B = bodies.n_bodies
-        return (np.zeros((B, 3)), np.zeros((B, 3)), np.zeros(n_modes)), np.zeros(0)
+        return (np.zeros((B, 3)), np.zeros((B, 3)), np.zeros(n_modes)), np.zeros(0), state
     prob = problem(contacts, joint_rows)
     nn = prob.n_normal
+    rows = prob.rows
     free = advance(bodies, transitions, state, h, *ext, inertial=inertial)
-    rn = prob.rows.take(np.arange(nn))
-    rt = prob.rows.take(np.arange(nn, len(prob.rows)))
-    e = row_values(bodies, free, rn)
-    vt = row_velocities(bodies, free, rt) if len(rt) else np.zeros(0)
-    lin = linearize(bodies, state, prob.rows)
+    lin = linearize(bodies, state, rows)
     tr = transitions(h)
-    Kp = response(bodies, lin, 0.5 * h * h, 0.5 * h * h, tr.hold[0])
-    if len(rt):
-        Kv = response(bodies, lin, h, h, tr.hold[1])
-        Kt, Ktn, Knt = Kv[nn:, nn:], Kv[nn:, :nn], Kp[:nn, nn:]
-    else:
-        Kt = Ktn = Knt = np.zeros((0, 0))
-    lam_n, lam_t = _solve(prob, Kp[:nn, :nn], e, Kt, vt, Knt, Ktn, friction_model, solver)
+    Kp = response(bodies, lin, 0.5 * h * h, 0.5 * h * h, tr.hold[0])     # end position per held force
+    rn = rows.take(np.arange(nn))
+    m = prob.n_contacts
+    # a penetration left by the last step that is shallower than `slop` is held, not pushed out
+    # (pushing it out lifts the body: energy from nothing at rest); deeper ones go back to -slop
+    target = np.zeros(nn)
+    if m and slop > 0:
+        target[:m] = np.clip(row_values(bodies, state, rn.take(np.arange(m))), -slop, 0.0)
+    e = row_values(bodies, free, rn) - target
+    lo, up = rows.lower[:nn], rows.upper[:nn]
+    Knn = Kp[:nn, :nn]
+    lam_n = solver(Knn, e, lo, up)
+    mf = len(prob.fric)
+    lam_t = np.zeros(2 * mf)
+    imp_t = np.zeros(2 * mf)
+    if mf:
+        rt = rows.take(np.arange(nn, len(rows)))
+        v0 = row_velocities(bodies, state, rt)                                 # slip at the start
+        vt = row_velocities(bodies, free, rt)                                  # ... and at the end
+        dx = row_values(bodies, free, rt) - row_values(bodies, state, rt)      # free slip over the step
+        Kv = response(bodies, lin, h, h, tr.hold[1])                           # end velocity per held force
+        Ki = response(bodies, lin, h, h, tr.col_v[0])                          # end position per start impulse
+        K1 = response(bodies, lin, 1.0, 1.0, 1.0)[nn:, nn:]                    # start velocity per start impulse
+        Kvt, Kvtn = Kv[nn:, nn:], Kv[nn:, :nn]
+        Kpt, Kptn, Kpnt = Kp[nn:, nn:], Kp[nn:, :nn], Kp[:nn, nn:]
+        Kitt, Kint = Ki[nn:, nn:], Ki[:nn, nn:]
+        fric, mu = prob.fric, prob.mu
+        stuck = _stick_solve(Kp, Ki, K1, e, dx, v0, lo, up, lam_n, fric, mu, h, solver,
+                             gap_tol if np.isfinite(gap_tol) else 1e-9)
+        if stuck is not None:
+            lam_n, lam_t, imp_t = stuck
+            iters = 0
+        for _ in range(iters):
+            budget = mu * np.maximum(lam_n[fric], 0.0)                          # [N]
+            # the step's friction as one held force against the slip at its end (the paper's rule) ...
+            total = _friction(friction_model, Kvt, vt + Kvtn @ lam_n, budget, solver, None)
+            # ... delivered as an impulse that stops the start slip of the sticking contacts and a
+            # held rest that keeps them in place; sliding contacts keep the held force
+            new_i, new_t = _split(total, budget, K1, v0, h)
+            new_i = fr.no_gain(K1, v0, new_i, 0.5)
+            new_t = fr.no_gain(Kpt, dx + Kptn @ lam_n + Kitt @ new_i, new_t, 1.0)
+            new_n = solver(Knn, e + Kpnt @ new_t + Kint @ new_i, lo, up)
+            change = (h * np.linalg.norm(new_t - lam_t) + np.linalg.norm(new_i - imp_t)
+                      + h * np.linalg.norm(new_n - lam_n))
+            scale = h * (np.linalg.norm(new_t) + np.linalg.norm(new_n)) + np.linalg.norm(new_i) + 1e-300
+            lam_t, imp_t, lam_n = new_t, new_i, new_n
+            if change <= 1e-9 * scale:
+                break
+    start = state
+    if mf and np.any(imp_t):
+        start = apply_impulse(bodies, state, lin, np.concatenate([np.zeros(nn), imp_t]))
+    if m and np.isfinite(gap_tol):
+        coupled = (Kpnt @ lam_t + Kint @ imp_t) if mf else np.zeros(nn)
+        for _ in range(2):
+            gen = generalized(bodies, lin, np.concatenate([lam_n, lam_t]), n_modes)
+            end = advance(bodies, transitions, start, h, ext[0] + gen[0], ext[1] + gen[1], ext[2] + gen[2],
+                          inertial=inertial)
+            miss = row_values(bodies, end, rn) - target - (e + Knn @ lam_n + coupled)
+            if np.max(np.abs(miss[:m])) <= gap_tol:
+                break
+            e = e + miss
+            lam_n = solver(Knn, e + coupled, lo, up)
     lam = np.concatenate([lam_n, lam_t])
     if nj:
         # Newton corrections of the joint forces for what the linear response misses (the rotation
         # over the step is not linear in the torque): the joint gap at the end goes to round-off
         jr = np.arange(prob.n_contacts, nn)
         Kjj = Kp[np.ix_(jr, jr)]
-        rj = prob.rows.take(jr)
+        rj = rows.take(jr)
         for _ in range(2):
             gen = generalized(bodies, lin, lam, n_modes)
-            end = advance(bodies, transitions, state, h, ext[0] + gen[0], ext[1] + gen[1], ext[2] + gen[2],
+            end = advance(bodies, transitions, start, h, ext[0] + gen[0], ext[1] + gen[1], ext[2] + gen[2],
                           inertial=inertial)
             res = row_values(bodies, end, rj)
             if np.max(np.abs(res)) < 1e-13:
                 break
             lam[jr] -= np.linalg.lstsq(Kjj, res, rcond=None)[0]
-    return generalized(bodies, lin, lam, n_modes), lam[:prob.n_contacts]
+    return generalized(bodies, lin, lam, n_modes), lam[:prob.n_contacts], start

@@ -1,15 +1,24 @@
 """Friction at contacts: the paper's clamped Coulomb heuristic and an exact Coulomb option.
 
-clamped (paper 3.4.2): at each contact a force against the predicted tangential motion with
-magnitude mu * (normal force), limited to the force that would cause no slipping.  The no-slip
-forces are solved for all contacts together (K_tt lam* = -v_t, so contacts that share a body do not
-each stop the same slip); a contact whose no-slip force lies inside its Coulomb disk sticks with it,
-any other slides with mu * lam_n against its predicted slip.
-coulomb: maximal dissipation inside the Coulomb cone, solved together with the normal problem by
-staggered projections (Kaufman et al. 2008): alternate the normal QP with friction fixed and the
-friction QP  min 1/2 lam_t^T K_tt lam_t + v_t^T lam_t  s.t. |lam_t,i| <= mu_i lam_n,i  (the disk as a
-regular polygon of `n_facets` sides around it, at most 0.5 % wider for 32) until both stop
-changing; each QP goes to the same solver.
+Both solve one tangential problem  r = K x + c  for the multipliers x (2m,) of m contacts (t1 rows
+then t2 rows), K (2m, 2m) the tangential response (symmetric PSD), c (2m,) the slip without friction
+(a velocity for impulses, a displacement over the step for held forces), each contact's (x_t1, x_t2)
+limited to a disk of the given radius (mu times its normal multiplier: the Coulomb budget).
+
+clamped (paper 3.4.2): a force against the predicted slip with magnitude mu * (normal force), limited
+to the force that would cause no slipping.  The no-slip forces are solved for all contacts together
+(K lam* = -c, so contacts that share a body do not each stop the same slip); a contact whose no-slip
+force lies inside its disk sticks with it, any other slides at its budget against its predicted slip;
+a sliding force never reverses its contact's slip (it is cut back to the force that stops it there).
+coulomb: maximal dissipation inside the Coulomb cone,  min 1/2 x^T K x + c^T x  s.t. |x_i| <= radius_i
+(the disk as a regular polygon of `n_facets` sides around it, at most 0.5 % wider for 32), solved by
+the contact solver; the constraint stage alternates it with the normal problem (staggered
+projections, Kaufman et al. 2008).
+
+Neither may add energy: friction's share of the energy change is  c.x + alpha x^T K x  (alpha = 1/2
+for impulses, the kinetic energy they change; 1 for a force held over a step, its work x . r); a
+solution that would raise it is scaled back along the ray to the origin (inside every disk) until
+it does not (:func:`no_gain`; the exact Coulomb solution never needs it).
 """
 from __future__ import annotations
 
@@ -27,19 +36,39 @@ def _pinv_solve(K: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     return U[:, keep] @ ((U[:, keep].T @ rhs) / ev[keep])
 
 
-def clamped(Ktt: np.ndarray, vt: np.ndarray, lam_n: np.ndarray, mu: np.ndarray) -> np.ndarray:
+def stop(K: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """The multipliers (minimum norm) that cancel the slip c: K x = -c."""
+    return _pinv_solve(K, -c)
+
+
+def no_gain(K: np.ndarray, c: np.ndarray, x: np.ndarray, alpha: float | None) -> np.ndarray:
+    """x scaled by the largest s in [0, 1] with  s c.x + alpha s^2 x^T K x <= 0  (friction adds no
+    energy; see the module docstring)."""
+    if len(x) == 0 or alpha is None:
+        return x
+    a = float(c @ x)
+    b = alpha * float(x @ (K @ x))
+    if a + b <= 1e-15 * (abs(a) + abs(b)):
+        return x
+    s = -a / b if (a < 0 and b > 0) else 0.0
+    return x * min(max(s, 0.0), 1.0)
+
+
+def clamped(K: np.ndarray, c: np.ndarray, radius: np.ndarray, alpha: float | None = 0.5) -> np.ndarray:
     """Tangential multipliers (2m,) (pairs per contact: t1 rows then t2 rows) from the tangent
-    response Ktt (2m, 2m), predicted tangential velocities vt (2m,), normal multipliers lam_n (m,).
+    response K (2m, 2m), the slip without friction c (2m,) and the disk radii (m,).
 
     The no-slip forces of the contacts still sticking are solved together (minimum-norm least
-    squares: with more tangent rows than freedoms K_tt is singular); a contact whose no-slip force
-    leaves its Coulomb disk slides with mu lam_n against its slip, and the rest are re-solved with the
-    sliding forces known, until no more contacts start to slide.
+    squares: with more tangent rows than freedoms K is singular); a contact whose no-slip force
+    leaves its disk slides with its radius against its slip, and the rest are re-solved with the
+    sliding forces known, until no more contacts start to slide.  Then a sliding force that would
+    reverse its contact's slip is cut back to the force that stops it, and the whole solution to no
+    energy gain (:func:`no_gain` with `alpha`; None: leave that to the caller).
     """
-    m = len(lam_n)
+    m = len(radius)
     if m == 0:
         return np.zeros(0)
-    cap = mu * np.maximum(lam_n, 0.0)
+    cap = np.maximum(radius, 0.0)
     slide = cap <= 0
     out = np.zeros((m, 2))
     for _ in range(m + 1):
@@ -48,8 +77,8 @@ def clamped(Ktt: np.ndarray, vt: np.ndarray, lam_n: np.ndarray, mu: np.ndarray) 
             break
         rows = np.concatenate([stick, m + stick])
         flat = np.concatenate([out[:, 0], out[:, 1]])
-        rhs = -(vt[rows] + Ktt[rows] @ flat)
-        star = _pinv_solve(Ktt[np.ix_(rows, rows)], rhs)
+        rhs = -(c[rows] + K[rows] @ flat)
+        star = _pinv_solve(K[np.ix_(rows, rows)], rhs)
         s2 = np.stack([star[:len(stick)], star[len(stick):]], axis=1)
         mag = np.linalg.norm(s2, axis=1)
         over = mag > cap[stick] * (1 + 1e-9)
@@ -57,17 +86,33 @@ def clamped(Ktt: np.ndarray, vt: np.ndarray, lam_n: np.ndarray, mu: np.ndarray) 
             out[stick] = s2
             break
         # the contacts furthest outside their disk slide first (the others may then stick)
-        worst = stick[over & (mag / np.maximum(cap[stick], 1e-300) >= 0.999 * np.max(
-            (mag / np.maximum(cap[stick], 1e-300))[over]))]
-        v2 = np.stack([vt[worst], vt[m + worst]], axis=1)
+        ratio = mag / np.maximum(cap[stick], 1e-300)
+        worst = stick[over & (ratio >= 0.999 * np.max(ratio[over]))]
+        v2 = np.stack([c[worst], c[m + worst]], axis=1)
         speed = np.linalg.norm(v2, axis=1)
         j = np.searchsorted(stick, worst)
-        # sliding: mu lam_n against the predicted slip (the no-slip direction when it is not moving)
+        # sliding: the budget against the predicted slip (the no-slip direction when it is not moving)
         dirn = np.where(speed[:, None] > 0, -v2 / np.maximum(speed, 1e-300)[:, None],
                         s2[j] / np.maximum(mag[j], 1e-300)[:, None])
         out[worst] = dirn * cap[worst][:, None]
         slide[worst] = True
-    return np.concatenate([out[:, 0], out[:, 1]])
+    flat = np.concatenate([out[:, 0], out[:, 1]])
+    sl = np.nonzero(slide & (cap > 0))[0]
+    if len(sl):
+        # never reverse a sliding contact's slip: along its force, the slip it is left with must
+        # not point the same way as the force (cut the force back to the one that stops it there)
+        r = c + K @ flat
+        f2 = out[sl]
+        mag = np.linalg.norm(f2, axis=1)
+        d = f2 / np.maximum(mag, 1e-300)[:, None]
+        along = d[:, 0] * r[sl] + d[:, 1] * r[m + sl]
+        kdd = (d[:, 0] ** 2 * K[sl, sl] + 2 * d[:, 0] * d[:, 1] * K[sl, m + sl] + d[:, 1] ** 2 * K[m + sl, m + sl])
+        cut = (along > 0) & (kdd > 0)
+        if np.any(cut):
+            new = np.maximum(mag - along / np.maximum(kdd, 1e-300), 0.0)
+            out[sl[cut]] = d[cut] * new[cut][:, None]
+            flat = np.concatenate([out[:, 0], out[:, 1]])
+    return no_gain(K, c, flat, alpha)
 
 
 def polygon(n_facets: int = 32) -> np.ndarray:
@@ -76,18 +121,32 @@ def polygon(n_facets: int = 32) -> np.ndarray:
     return np.stack([np.cos(a), np.sin(a)], axis=1)
 
 
-def cone_qp(Ktt, ct, lam_n, mu, solver, n_facets: int = 32) -> np.ndarray:
-    """min 1/2 x^T Ktt x + ct^T x with each contact's (x_t1, x_t2) inside the polygonal disk of
-    radius mu lam_n; x (2m,) laid out like :func:`clamped`."""
-    m = len(lam_n)
+def cone_qp(K, c, radius, solver, alpha: float = 0.5, n_facets: int = 32) -> np.ndarray:
+    """min 1/2 x^T K x + c^T x with each contact's (x_t1, x_t2) inside the polygonal disk of its
+    radius; x (2m,) laid out like :func:`clamped`."""
+    m = len(radius)
     if m == 0:
         return np.zeros(0)
+    r = np.maximum(radius, 0.0)
+    live = np.nonzero(r > 0)[0]
+    out = np.zeros(2 * m)
+    if not len(live):
+        return out
+    # contacts without budget carry no friction: leave them out of the QP
+    idx = np.concatenate([live, m + live])
+    Kl, cl, ml = K[np.ix_(idx, idx)], c[idx], len(live)
     P = polygon(n_facets)
-    A = np.zeros((m * n_facets, 2 * m))
-    rows = np.arange(m * n_facets)
-    ci = np.repeat(np.arange(m), n_facets)
-    A[rows, ci] = np.tile(P[:, 0], m)
-    A[rows, m + ci] = np.tile(P[:, 1], m)
-    ub = np.repeat(mu * np.maximum(lam_n, 0.0), n_facets)
-    inf = np.full(2 * m, np.inf)
-    return solver(Ktt, ct, -inf, inf, A, ub)
+    A = np.zeros((ml * n_facets, 2 * ml))
+    rows = np.arange(ml * n_facets)
+    ci = np.repeat(np.arange(ml), n_facets)
+    A[rows, ci] = np.tile(P[:, 0], ml)
+    A[rows, ml + ci] = np.tile(P[:, 1], ml)
+    ub = np.repeat(r[live], n_facets)
+    inf = np.full(2 * ml, np.inf)
+    x = solver(Kl, cl, -inf, inf, A, ub)
+    # the solver meets the facets to its own tolerance: no contact past its polygon
+    mag = np.hypot(x[:ml], x[ml:])
+    lim = r[live] / np.cos(np.pi / n_facets)
+    x *= np.tile(np.where(mag > lim, lim / np.maximum(mag, 1e-300), 1.0), 2)
+    out[idx] = no_gain(Kl, cl, x, alpha)
+    return out

@@ -97,8 +97,8 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
             pf, fn = penalty_forces(bodies, tr, state, pen, h_left, world.penalty_stiffness,
                                     world.penalty_damping)                     # contact: penalty
             ext = _add(ext, pf)
-            jf, _ = force_stage(bodies, tr, state, h_left, ext, Contacts.empty(), world.joint_rows,
-                                world.friction_model, solver, world.inertial_loads)   # joints
+            jf, _, _ = force_stage(bodies, tr, state, h_left, ext, Contacts.empty(), world.joint_rows,
+                                   world.friction_model, solver, world.inertial_loads)   # joints
             new = advance(bodies, tr, state, h_left, *_add(ext, jf), inertial=world.inertial_loads)
             info.normal_forces = fn
             state, geom, raw = new, None, None
@@ -106,11 +106,14 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
         contacts = cluster_contacts(raw, geom, world.cluster_radius)           # collision: clusters
         state, _ = velocity_stage(bodies, state, contacts, world.joint_rows, world.friction_model,
                                   solver, world.approach_tolerance)            # contact: impulses
-        for grow in range(3):
-            cf, fn = force_stage(bodies, tr, state, h_left, ext, contacts, world.joint_rows,
-                                 world.friction_model, solver, world.inertial_loads)  # contact: forces
+        h = h_left
+        for grow in range(6):
+            cf, fn, start = force_stage(bodies, tr, state, h, ext, contacts, world.joint_rows,
+                                        world.friction_model, solver, world.inertial_loads,
+                                        gap_tol=0.01 * world.penetration_tolerance,
+                                        slop=0.01 * world.penetration_tolerance)  # contact: forces
             total = _add(ext, cf)
-            new = advance(bodies, tr, state, h_left, *total, inertial=world.inertial_loads)  # oscillators + rigid
+            new = advance(bodies, tr, start, h, *total, inertial=world.inertial_loads)  # oscillators + rigid
             geom1 = geometry(bodies, cm, new)                                   # collision at the end
             raw1 = detect(bodies, cm, geom1, world.margin)
             deep = raw1.take(raw1.gap < -world.penetration_tolerance)
@@ -119,23 +122,34 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
             rows = contact_rows(deep)
             gap0 = row_values(bodies, state, rows)
             touching = gap0 <= world.margin
-            if np.all(~touching) or grow == 2:
+            if np.all(~touching) or grow == 5:
                 break
             # points that were already at the surface but not represented: add them and re-solve
-            contacts = Contacts.concatenate([contacts, deep.take(touching)])
+            extra = _not_in(deep.take(touching), contacts)
+            if len(extra):
+                contacts = Contacts.concatenate([contacts, extra])
+            elif h > world.dt / 64:
+                # represented, yet their end gaps missed the linear prediction (a fast spin over a
+                # long step): solve a shorter sub-step
+                h *= 0.5
+            else:
+                break
         info.normal_forces = fn
         crossing = None
         if len(deep) and not last:
             crossing = ~touching
         if crossing is None or not np.any(crossing):
             state, geom, raw = new, geom1, raw1
-            break
+            h_left -= h
+            if h_left <= 1e-12 * world.dt:
+                break
+            continue
         # collision: back up to the time the crossing points first touch
         rows_c = rows.take(np.nonzero(crossing)[0])
-        s = _first_contact(bodies, tr, state, h_left, total, rows_c, world)
+        s = _first_contact(bodies, tr, start, h, total, rows_c, world)
         info.n_backups += 1
-        state = advance(bodies, tr, state, s * h_left, *total, inertial=world.inertial_loads)
-        h_left -= s * h_left
+        state = advance(bodies, tr, start, s * h, *total, inertial=world.inertial_loads)
+        h_left -= s * h
         geom, raw = None, None
         if h_left <= 1e-12 * world.dt:
             break
@@ -148,6 +162,20 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
     info.n_contacts = int(np.sum(info.contacts.gap < world.penetration_tolerance)) if len(raw) else 0
     info.max_penetration = float(max(0.0, -raw.gap.min())) if len(raw) else 0.0
     return state, geom, raw, info
+
+
+def _contact_keys(c: Contacts) -> np.ndarray:
+    """(m, 9) int64 identities of contacts (bodies, points, ground)."""
+    return np.concatenate([c.body_a[:, None], c.pts_a, c.body_b[:, None], c.pts_b, c.ground[:, None]], axis=1)
+
+
+def _not_in(new: Contacts, old: Contacts) -> Contacts:
+    """The contacts of `new` that `old` does not already hold (the same points of the same bodies)."""
+    if not len(old) or not len(new):
+        return new
+    a, b = _contact_keys(new), _contact_keys(old)
+    same = np.all(a[:, None, :] == b[None, :, :], axis=2).any(axis=1)
+    return new.take(~same)
 
 
 def _first_contact(bodies, tr, state, h, total, rows, world, iters: int = 40) -> float:
