@@ -8,14 +8,15 @@ Every (case, method) runs in a fresh process, so peak RSS is its own.
     python benchmarks/bench_eigen.py --methods lanczos --block 8 12 16
     python benchmarks/bench_eigen.py --solves              # back-solve cost per vector by block size
 
-Measured on 2 cores shared with other jobs (best of 2; single runs varied by up to 2x), 40 modes:
+Measured on 2 cores shared with other jobs (one run each, same invocation; repeated runs varied
+by up to 2x with the load, the factorization most: 4.5 s when quieter), 40 modes:
 
 | case (DOFs)        | method            | factor | rest   | back-solves        | max residual | peak RSS |
 |--------------------|-------------------|--------|--------|--------------------|--------------|----------|
-| clamped (104,544)  | block Lanczos b=8 | 5.3 s  | 11.3 s | 248 vectors in 31  | 1.6e-11      | 1.72 GB  |
-| clamped            | eigsh (ARPACK)    | 4.8 s  | 17.6 s | 124 single         | 2.0e-12      | 1.23 GB  |
-| free (107,811)     | block Lanczos b=8 | 4.9 s  | 10.2 s | 256 vectors in 32  | 1.7e-11      | 1.82 GB  |
-| free               | eigsh (ARPACK)    | 7.2 s  | 22.4 s | 166 single         | 3.5e-13      | 1.31 GB  |
+| clamped (104,544)  | block Lanczos b=8 | 7.2 s  | 11.8 s | 248 vectors in 31  | 3.4e-11      | 1.66 GB  |
+| clamped            | eigsh (ARPACK)    | 7.9 s  | 15.4 s | 124 single         | 2.0e-12      | 1.23 GB  |
+| free (107,811)     | block Lanczos b=8 | 5.9 s  | 11.7 s | 256 vectors in 32  | 4.4e-11      | 1.69 GB  |
+| free               | eigsh (ARPACK)    | 5.8 s  | 23.8 s | 166 single         | 3.5e-13      | 1.27 GB  |
 
 (peak RSS includes the ~0.53 GB of mesh and assembly.)  Block back-solve cost (--solves):
 b=1 0.11 s, 4 0.24 s, 8 0.28 s, 12 0.31 s, 16 0.36 s, 24 0.45 s, 64 1.07 s; the Krylov basis
