@@ -66,8 +66,21 @@ TET_FACES = np.array([[1, 2, 3], [0, 3, 2], [0, 1, 3], [0, 2, 1]])
 def boundary_faces(tets: np.ndarray) -> np.ndarray:
     """Outward-oriented boundary triangles (n_faces, 3) of a positively oriented tet mesh."""
     faces = tets[:, TET_FACES].reshape(-1, 3)
-    key = np.sort(faces, axis=1)
-    _, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    srt = np.sort(faces, axis=1).astype(np.int64)
+    n = int(tets.max()) + 1
+    if n < (1 << 21):
+        # one int64 key per face (21 bits per index) is much faster to sort than rows
+        key = (srt[:, 0] << 42) | (srt[:, 1] << 21) | srt[:, 2]
+        order = np.argsort(key, kind="stable")
+        k = key[order]
+        dup = np.zeros(len(k), dtype=bool)
+        same = k[1:] == k[:-1]
+        dup[1:] |= same
+        dup[:-1] |= same
+        keep = np.empty(len(k), dtype=bool)
+        keep[order] = ~dup
+        return faces[keep]
+    _, inv, counts = np.unique(srt, axis=0, return_inverse=True, return_counts=True)
     return faces[counts[inv.ravel()] == 1]
 
 
