@@ -27,13 +27,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+from readme_section import replace_section
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 RESULTS = HERE / "results" / "precompute.md"
 RAW = HERE / "results" / "precompute.json"  # raw numbers; --reuse-calculix reads CalculiX's from here
 README = HERE / "README.md"
-BEGIN, END = "<!-- precompute:begin -->", "<!-- precompute:end -->"
 COMMAND = "python benchmarks/bench_precompute.py"
 
 MATERIAL = dict(young=1e6, poisson=0.3, density=1000.0)
@@ -203,22 +203,7 @@ def paper_table(rows: list[tuple]) -> list[str]:
 
 def update_readme(block: str) -> None:
     """Replace only the text between the precompute markers (create the file if it is missing)."""
-    section = f"{BEGIN}\n## Precompute (`bench_precompute.py`)\n\n{block.rstrip()}\n{END}"
-    if not README.exists():
-        README.write_text(
-            "# Benchmarks\n\n"
-            "Reproducible speed and memory measurements of modaldef; each section says how to regenerate it. "
-            "The numbers come from a small machine (2 cores, shared with other work and noisy): read the "
-            "ratios (against CalculiX, against the paper) rather than the absolute seconds.\n\n"
-            f"{section}\n")
-        return
-    text = README.read_text()
-    if BEGIN in text and END in text and text.index(BEGIN) < text.index(END):
-        head, rest = text.split(BEGIN, 1)
-        tail = rest.split(END, 1)[1]
-        README.write_text(head + section + tail)
-    else:
-        README.write_text(text.rstrip("\n") + f"\n\n{section}\n")
+    replace_section("precompute", f"## Precompute (`bench_precompute.py`)\n\n{block.rstrip()}")
 
 
 def main(argv=None) -> int:

@@ -25,10 +25,9 @@ import time
 from pathlib import Path
 
 import numpy as np
+from readme_section import replace_section
 
 HERE = Path(__file__).resolve().parent
-README = HERE / "README.md"
-BEGIN, END = "<!-- runtime:begin -->", "<!-- runtime:end -->"
 COMMAND = "python benchmarks/bench_runtime.py"
 
 FULL = dict(spec="box:1,0.25,0.01:266,66,2", modes=40)
@@ -239,15 +238,8 @@ def write_readme(text: str) -> None:
              "dragged points give 300 constrained DOFs for 40 modes: the solve is least squares and is "
              "flagged infeasible; the 8-point row is a feasible set, met to round-off.  The implicit step "
              "is the best of default and single-threaded BLAS.\n")
-    block = (f"{BEGIN}\n## Runtime\n\nRegenerate with `{COMMAND}` (medians of repeats; the precompute of the "
-             f"model is cached between runs).\n\n{text}{notes}{END}")
-    current = README.read_text() if README.exists() else "# Benchmarks\n"
-    if BEGIN in current and END in current:
-        a, b = current.index(BEGIN), current.index(END) + len(END)
-        current = current[:a] + block + current[b:]
-    else:
-        current = current.rstrip("\n") + "\n\n" + block + "\n"
-    README.write_text(current)
+    replace_section("runtime", f"## Runtime\n\nRegenerate with `{COMMAND}` (medians of repeats; the precompute of "
+                    f"the model is cached between runs).\n\n{text}{notes}")
 
 
 def main(argv=None) -> int:

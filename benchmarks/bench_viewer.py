@@ -25,10 +25,9 @@ import time
 from pathlib import Path
 
 import numpy as np
+from readme_section import replace_section
 
 HERE = Path(__file__).resolve().parent
-README = HERE / "README.md"
-BEGIN, END = "<!-- viewer:begin -->", "<!-- viewer:end -->"
 COMMAND = "python benchmarks/bench_viewer.py"
 CHROMIUM = os.environ.get("MODALDEF_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
 ARGS = ["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
@@ -153,16 +152,7 @@ def machine() -> str:
 
 
 def write_readme(text: str) -> None:
-    block = f"{BEGIN}\n{text}\n{END}"
-    if README.exists():
-        old = README.read_text()
-        if BEGIN in old and END in old:
-            new = old[:old.index(BEGIN)] + block + old[old.index(END) + len(END):]
-        else:
-            new = old.rstrip("\n") + "\n\n" + block + "\n"
-    else:
-        new = "# Benchmarks\n\n" + block + "\n"
-    README.write_text(new)
+    replace_section("viewer", text)
 
 
 def main(argv=None) -> int:
