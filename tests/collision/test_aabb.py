@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from modaldef.collision.aabb import build_tree, face_boxes, query_pairs, refit
+from modaldef.collision.aabb import build_tree, face_boxes, query_pairs, refit, refit_stack
 from modaldef.collision.cluster import cluster
 from modaldef.collision.narrow import closest_point_triangle
 from modaldef.mesh.shapes import make_shape
@@ -27,11 +27,18 @@ def test_tree_query_matches_brute_force_after_refit():
     Vb2 = Vb + 0.02 * rng.normal(size=Vb.shape)
     ba, bb = face_boxes(Va2, Fa), face_boxes(Vb2, Fb)
     na, nb = refit(ta, *ba), refit(tb, *bb)
-    # every node box contains its children's boxes
-    inner = ta.prim < 0
-    for side in (ta.left, ta.right):
-        assert np.all(na[0][inner] <= na[0][side[inner]] + 1e-15)
-        assert np.all(na[1][inner] >= na[1][side[inner]] - 1e-15)
+    # every node box contains its children's boxes (empty ones are NaN), the root holds the mesh
+    inner = np.arange(ta.first_leaf)
+    for child in (2 * inner + 1, 2 * inner + 2):
+        full = ~np.isnan(na[0][child, 0])
+        assert np.all(na[0][inner[full]] <= na[0][child[full]] + 1e-15)
+        assert np.all(na[1][inner[full]] >= na[1][child[full]] - 1e-15)
+    assert np.allclose(na[0][0], Va2.min(axis=0)) and np.allclose(na[1][0], Va2.max(axis=0))
+    assert sorted(ta.leaf_prim[ta.leaf_prim >= 0].tolist()) == list(range(len(Fa)))
+    # the stacked refit straight from vertices gives the same boxes
+    tf = build_tree(*face_boxes(Va, Fa), faces=Fa)
+    slo, shi = refit_stack(tf, np.stack([Va2, Va2 + 1.0]))
+    assert np.array_equal(slo[0], na[0], equal_nan=True) and np.array_equal(shi[1], na[1] + 1.0, equal_nan=True)
     margin = 0.01
     ia, ib = query_pairs(ta, na, tb, nb, margin)
     got = set(zip(ia.tolist(), ib.tolist()))
@@ -69,3 +76,28 @@ def test_cluster_one_representative_per_cell_deepest():
     assert 1 in rep and 0 not in rep            # the deeper of the first two
     labels, rep = cluster(pts, group, gap, radius=0.0)
     assert len(rep) == 4
+
+
+def test_face_pairs_brute_force_and_tree_walk_agree():
+    # the collision stage tests the faces near the overlap of the root boxes all at once, or walks
+    # the trees when there are many: both find every overlapping pair
+    from modaldef.collision.detect import CollisionModel, Geometry, SurfaceGroup, face_pairs
+    from modaldef.collision.narrow import surface_topology
+
+    Va, Fa = _surface("sphere:0.5:4")
+    rng = np.random.default_rng(3)
+    groups = []
+    for V, F in ((Va, Fa), (Va, Fa)):
+        tree = build_tree(*face_boxes(V, F), faces=F)
+        groups.append(SurfaceGroup(np.array([len(groups)]), V, None, tree, surface_topology(F, len(V))))
+    cm = CollisionModel(tuple(groups), (), True, np.array([0, 1]), np.array([0, 0]))
+    Vb = Va + [0.93, 0.05, 0.0] + 0.005 * rng.normal(size=Va.shape)
+    verts = [Va, Vb]
+    geom = Geometry(None, verts, np.array([V.min(axis=0) for V in verts]), np.array([V.max(axis=0) for V in verts]))
+    margin = 0.01
+    ba, bb = face_boxes(Va, Fa), face_boxes(Vb, Fa)
+    ov = np.all((ba[0][:, None] - margin <= bb[1][None]) & (bb[0][None] - margin <= ba[1][:, None]), axis=2)
+    want = set(zip(*[x.tolist() for x in np.nonzero(ov)]))
+    for brute in (1 << 30, 0):
+        ia, ib = face_pairs(cm, geom, 0, 1, margin, brute=brute)
+        assert set(zip(ia.tolist(), ib.tolist())) == want and len(want) > 0

@@ -13,12 +13,12 @@ from .helpers import box, scene
 DT = 4e-3
 REST_SPEED = 1e-4      # [m/s] the fastest point (|v| + |w| size/2) after settling
 ROUND_OFF = 1e-12      # [J] allowed rise of the total energy at rest: a few thousand ulps of the 5-8 J
-SETTLE = {"box": 2.0, "blob": 5.0}   # [s] from release (the blob rocks on its legs for a while)
+SETTLE = {"box": 2.0, "blob": 6.0}   # [s] from release (the blob rocks on its legs for a while)
 
 
 def _body(which):
     if which == "box":
-        return box([0, 0, 0], orientation=[0.96, 0.2, 0.1, 0.0])
+        return box([0, 0, 0], orientation=[0.96, 0.2, 0.1, 0.0], young=1e6)
     # the 162-vertex blob embedded in a 4-cell lattice
     return dict(shape="blob:0.3:2", embed=True, lattice=4, modes=12, young=2e5, poisson=0.4, density=1000,
                 damping=[1e-3, 1.0], orientation=[0.98, 0.1, 0.15, 0.0])

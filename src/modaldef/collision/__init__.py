@@ -5,7 +5,7 @@ deformed positions each step; ground: infinite planes; narrow: object-object ver
 closest points with the normal from the overlap; cluster: one contact per cluster of nearby points;
 detect: the stage that runs them for a whole scene state and returns a :class:`Contacts` set.
 """
-from .aabb import AABBTree, build_tree, face_boxes, query_pairs, refit
+from .aabb import AABBTree, build_tree, face_boxes, query_pairs, refit, refit_stack
 from .contacts import Contacts
 
-__all__ = ["AABBTree", "build_tree", "refit", "face_boxes", "query_pairs", "Contacts"]
+__all__ = ["AABBTree", "build_tree", "refit", "refit_stack", "face_boxes", "query_pairs", "Contacts"]

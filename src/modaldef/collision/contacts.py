@@ -1,7 +1,7 @@
 """A set of contacts (or constraint anchor pairs) as arrays: the hand-off from collision to contact."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -30,6 +30,7 @@ class Contacts:
     friction: np.ndarray
     ground: np.ndarray
     weight: np.ndarray | None = None   # (m,) area weights for cluster normals (None: ones)
+    cache: dict = field(default_factory=dict, repr=False, compare=False)   # derived data (rows)
 
     def __post_init__(self):
         if self.weight is None:

@@ -11,10 +11,10 @@ import numpy as np
 
 from ..rigid import quaternion as quat
 from ..rigid.state import BodySet, State
-from .aabb import AABBTree, build_tree, face_boxes, query_pairs, refit
+from .aabb import AABBTree, build_tree, face_boxes, leaf_boxes_stack, query_pairs, refit_stack
 from .cluster import cluster
 from .contacts import Contacts
-from .narrow import edge_neighbours, normals, pseudo_normals, vertex_face_gaps, vertex_face_incidence
+from .narrow import Surface, SurfaceTopology, surface_topology, vertex_face_gaps
 
 
 @dataclass(frozen=True)
@@ -27,59 +27,123 @@ class Ground:
 
 
 @dataclass(frozen=True)
-class CollisionModel:
-    """Frozen collision data of a scene: per body one AABB tree (topology), the vertex-face incidence
-    and the faces' edge neighbours."""
+class SurfaceGroup:
+    """Bodies that share one render surface (the same model): ids (G,) of the bodies; rest (n, 3)
+    render vertices relative to the centre of mass; basis_t (n_modes, 3 n) float32, the modal basis
+    at the render vertices (transposed: a stack of modal coordinates times it is one product);
+    tree: the AABB topology; topology: the surface connectivity."""
 
-    trees: tuple
-    incidence: tuple
+    ids: np.ndarray
+    rest: np.ndarray
+    basis_t: np.ndarray | None
+    tree: AABBTree
+    topology: SurfaceTopology
+
+
+@dataclass(frozen=True)
+class CollisionModel:
+    """Frozen collision data of a scene: the bodies grouped by render surface (one tree, one
+    topology, one float32 basis per group), grounds, and whether body pairs collide."""
+
+    groups: tuple
     grounds: tuple
     body_pairs: bool = True
-    neighbours: tuple = ()
+    group_of: np.ndarray = None       # (n_bodies,) group index
+    slot_of: np.ndarray = None        # (n_bodies,) index inside the group
+
+    def tree(self, b: int) -> AABBTree:
+        return self.groups[int(self.group_of[b])].tree
+
+    def topology(self, b: int) -> SurfaceTopology:
+        return self.groups[int(self.group_of[b])].topology
 
 
 def collision_model(bodies: BodySet, grounds=(), body_pairs: bool = True) -> CollisionModel:
-    """Build each body's tree on its rest render surface."""
-    trees, inc, nbr = [], [], []
-    for b in bodies.bodies:
+    """Group the bodies by render surface; build each group's tree on its rest surface."""
+    keys, members = [], []
+    for i, b in enumerate(bodies.bodies):
+        key = (id(b.model), b.n_render, b.n_modes)
+        if key in keys:
+            members[keys.index(key)].append(i)
+        else:
+            keys.append(key)
+            members.append([i])
+    groups = []
+    group_of = np.zeros(bodies.n_bodies, np.int64)
+    slot_of = np.zeros(bodies.n_bodies, np.int64)
+    for g, ids in enumerate(members):
+        b = bodies.bodies[ids[0]]
         lo, hi = face_boxes(b.render_rest, b.faces)
-        trees.append(build_tree(lo, hi))
-        inc.append(vertex_face_incidence(b.faces, b.n_render))
-        nbr.append(edge_neighbours(b.faces))
-    return CollisionModel(tuple(trees), tuple(inc), tuple(grounds), body_pairs, tuple(nbr))
+        basis_t = None
+        if b.n_modes:
+            basis_t = np.ascontiguousarray(b.render_basis.reshape(b.n_render * 3, b.n_modes).T, np.float32)
+        groups.append(SurfaceGroup(np.array(ids, np.int64), np.ascontiguousarray(b.render_rest), basis_t,
+                                   build_tree(lo, hi, b.faces), surface_topology(b.faces, b.n_render)))
+        group_of[ids] = g
+        slot_of[ids] = np.arange(len(ids))
+    return CollisionModel(tuple(groups), tuple(grounds), body_pairs, group_of, slot_of)
 
 
 @dataclass
 class Geometry:
-    """World render vertices (list of (n_render_b, 3)), rotations (n_bodies, 3, 3), refit node boxes
-    and (lazily) normals of one state."""
+    """World render vertices (list of (n_render_b, 3)), rotations (n_bodies, 3, 3) and root boxes
+    (n_bodies, 3) x 2 of one state; each body's refit tree boxes and :class:`Surface` on demand
+    (only bodies whose root boxes meet another's need them)."""
 
     R: np.ndarray
     verts: list
-    boxes: list
-    _normals: dict = field(default_factory=dict)
+    root_lo: np.ndarray
+    root_hi: np.ndarray
+    _leaves: dict = field(default_factory=dict)
+    _boxes: dict = field(default_factory=dict)
+    _surfaces: dict = field(default_factory=dict)
 
-    def normals(self, cm: CollisionModel, bodies: BodySet, b: int):
-        """(face area vectors, unit vertex normals, (unit face normals, angle-weighted vertex normals,
-        edge neighbours)) of body b, computed once per state."""
-        if b not in self._normals:
-            faces = bodies.bodies[b].faces
-            fa, vn = normals(self.verts[b], faces, cm.incidence[b])
-            self._normals[b] = (fa, vn, pseudo_normals(self.verts[b], faces, fa) + (cm.neighbours[b],))
-        return self._normals[b]
+    def leaf_boxes(self, cm: CollisionModel, b: int):
+        """(lo, hi) leaf boxes (n_leaves, 3) of body b's tree (NaN: empty), once per state."""
+        if b not in self._leaves:
+            lo, hi = leaf_boxes_stack(cm.tree(b), self.verts[b][None])
+            self._leaves[b] = (lo[0], hi[0])
+        return self._leaves[b]
+
+    def boxes(self, cm: CollisionModel, b: int):
+        """(lo, hi) node boxes (n_nodes, 3) of body b's tree, refit once per state."""
+        if b not in self._boxes:
+            llo, lhi = self.leaf_boxes(cm, b)
+            lo, hi = refit_stack(cm.tree(b), None, (llo[None], lhi[None]))
+            self._boxes[b] = (lo[0], hi[0])
+        return self._boxes[b]
+
+    def surface(self, cm: CollisionModel, b: int) -> Surface:
+        """Body b's deformed surface (normals on demand), made once per state."""
+        if b not in self._surfaces:
+            self._surfaces[b] = Surface(self.verts[b], cm.topology(b))
+        return self._surfaces[b]
 
 
 def geometry(bodies: BodySet, cm: CollisionModel, state: State) -> Geometry:
-    """Deformed world surfaces and refit trees of `state`."""
+    """Deformed world surfaces of `state`: per group of bodies sharing a surface, the modal
+    displacements of all its bodies in one float32 product, then one batched rotation; root boxes
+    from the vertices (the trees are refit only where root boxes meet, :meth:`Geometry.boxes`)."""
     R = quat.to_matrix(state.orientation)
-    verts, boxes = [], []
-    for b, body in enumerate(bodies.bodies):
-        z = state.modal[0, bodies.modes_of(b)]
-        local = body.render_rest + body.render_basis @ z if body.n_modes else body.render_rest
-        V = local @ R[b].T + state.position[b]
-        verts.append(V)
-        boxes.append(refit(cm.trees[b], *face_boxes(V, body.faces)))
-    return Geometry(R, verts, boxes)
+    B = bodies.n_bodies
+    verts = [None] * B
+    root_lo, root_hi = np.empty((B, 3)), np.empty((B, 3))
+    z = state.modal[0]
+    for grp in cm.groups:
+        ids = grp.ids
+        n = len(grp.rest)
+        if grp.basis_t is not None:
+            k = grp.basis_t.shape[0]
+            modes = bodies.mode_offsets[ids][:, None] + np.arange(k)
+            disp = (z[modes].astype(np.float32) @ grp.basis_t).reshape(len(ids), n, 3)
+            local = disp + grp.rest                                          # float64
+        else:
+            local = np.broadcast_to(grp.rest, (len(ids), n, 3))
+        V = np.matmul(local, R[ids].transpose(0, 2, 1)) + state.position[ids][:, None, :]
+        root_lo[ids], root_hi[ids] = V.min(axis=1), V.max(axis=1)
+        for g, b in enumerate(ids):
+            verts[b] = V[g]
+    return Geometry(R, verts, root_lo, root_hi)
 
 
 def _vertex_contact(verts, body_a, body_b, pts_b, w_b, world_b, normal, gap, friction, ground):
@@ -96,7 +160,7 @@ def ground_contacts(bodies: BodySet, cm: CollisionModel, geom: Geometry, margin:
     parts = []
     for g, plane in enumerate(cm.grounds):
         for b, body in enumerate(bodies.bodies):
-            lo, hi = geom.boxes[b][0][0], geom.boxes[b][1][0]
+            lo, hi = geom.root_lo[b], geom.root_hi[b]
             corner = np.where(plane.normal > 0, lo, hi)           # root-box corner deepest along n
             if np.dot(corner - plane.point, plane.normal) > margin:
                 continue
@@ -118,46 +182,76 @@ def broad_phase(geom: Geometry, margin: float) -> np.ndarray:
     B = len(geom.verts)
     if B < 2:
         return np.zeros((0, 2), np.int64)
-    lo = np.array([bx[0][0] for bx in geom.boxes])
-    hi = np.array([bx[1][0] for bx in geom.boxes])
+    lo, hi = geom.root_lo, geom.root_hi
     ov = np.all((lo[:, None] - margin <= hi[None]) & (lo[None] - margin <= hi[:, None]), axis=2)
     a, b = np.nonzero(np.triu(ov, 1))
     return np.stack([a, b], axis=1)
 
 
+def face_pairs(cm: CollisionModel, geom: Geometry, a: int, b: int, margin: float, brute: int = 1 << 16):
+    """Face pairs (ia, ib) of bodies a and b whose boxes overlap within `margin`.  Only faces whose
+    boxes reach the overlap of the two root boxes can pair; when there are few of them (at most
+    `brute` pairs, the usual contact patch) they are all tested at once, otherwise the two trees
+    are walked."""
+    ta, tb = cm.tree(a), cm.tree(b)
+    lo = np.maximum(geom.root_lo[a], geom.root_lo[b]) - margin
+    hi = np.minimum(geom.root_hi[a], geom.root_hi[b]) + margin
+    (alo, ahi), (blo, bhi) = geom.leaf_boxes(cm, a), geom.leaf_boxes(cm, b)
+    ha = np.nonzero(np.all((alo - margin <= hi) & (lo - margin <= ahi), axis=1))[0]
+    hb = np.nonzero(np.all((blo - margin <= hi) & (lo - margin <= bhi), axis=1))[0]
+    if not len(ha) or not len(hb):
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    if len(ha) * len(hb) > brute:
+        return query_pairs(ta, geom.boxes(cm, a), tb, geom.boxes(cm, b), margin)
+    ov = np.all((alo[ha][:, None] - margin <= bhi[hb][None]) & (blo[hb][None] - margin <= ahi[ha][:, None]), axis=2)
+    i, j = np.nonzero(ov)
+    return ta.leaf_prim[ha[i]], tb.leaf_prim[hb[j]]
+
+
 def pair_contacts(bodies: BodySet, cm: CollisionModel, geom: Geometry, a: int, b: int,
                   margin: float) -> Contacts:
     """Vertex/triangle contacts between bodies a < b, both directions, oriented a vs b."""
-    fa_ids, fb_ids = query_pairs(cm.trees[a], geom.boxes[a], cm.trees[b], geom.boxes[b], margin)
+    fa_ids, fb_ids = face_pairs(cm, geom, a, b, margin)
     if not len(fa_ids):
         return Contacts.empty()
     A, Bd = bodies.bodies[a], bodies.bodies[b]
-    area_a, vn_a, pseudo_a = geom.normals(cm, bodies, a)
-    area_b, vn_b, pseudo_b = geom.normals(cm, bodies, b)
-    # per-vertex areas (a third of the incident face areas) weight the cluster normals
-    va_w = cm.incidence[a] @ np.linalg.norm(area_a, axis=1) / 6.0
-    vb_w = cm.incidence[b] @ np.linalg.norm(area_b, axis=1) / 6.0
+    sa, sb = geom.surface(cm, a), geom.surface(cm, b)
     mu = float(np.sqrt(A.friction * Bd.friction))
     parts = []
-    # vertices of a against faces of b
-    r = vertex_face_gaps(geom.verts[a], vn_a, va_w, geom.verts[b], Bd.faces, vn_b,
-                         A.faces[fa_ids].ravel(), np.repeat(fb_ids, 3), margin, pseudo_b)
-    if r is not None:
-        v, f, w, q, n, gap, wt = r
-        c = _vertex_contact(v, a, b, Bd.faces[f], w, q, n, gap, np.full(len(v), mu), np.full(len(v), -1))
-        c.weight = wt
-        parts.append(c)
-    # vertices of b against faces of a, flipped to "a vs b"
-    r = vertex_face_gaps(geom.verts[b], vn_b, vb_w, geom.verts[a], A.faces, vn_a,
-                         Bd.faces[fb_ids].ravel(), np.repeat(fa_ids, 3), margin, pseudo_a)
-    if r is not None:
-        v, f, w, q, n, gap, wt = r
+    for side in (0, 1):
+        # vertices of one body against faces of the other: the normal n_B(c) - n_A(v), each point
+        # weighted by its area (a third of its faces') for the cluster normals
+        s_v, s_f = (sa, sb) if side == 0 else (sb, sa)
+        cand_v = (A.faces[fa_ids] if side == 0 else Bd.faces[fb_ids]).ravel()
+        cand_f = np.repeat(fb_ids if side == 0 else fa_ids, 3)
+        r = vertex_face_gaps(s_v.vertices, s_f, cand_v, cand_f, margin)
+        if r is None:
+            continue
+        v, f, w, q, nb, sn, dist = r
+        n = nb - s_v.vertex_normals(v)
+        nn = np.linalg.norm(n, axis=1, keepdims=True)
+        n = np.where(nn > 1e-12, n / np.maximum(nn, 1e-300), nb)
+        # the rows measure the gap along n, so n must see the signed distance: where the overlap
+        # normal leans more than 60 degrees off the direction to the closest point (or its wrong
+        # side: at edges and corners n_B - n_A can flip), take B's pseudo-normal there instead
+        d = s_v.vertices[v] - q
+        dn = np.linalg.norm(d, axis=1)
+        toward = np.sign(dist)[:, None] * d / np.maximum(dn, 1e-300)[:, None]
+        bad = (dn > 1e-12) & (np.einsum("ij,ij->i", n, toward) < 0.5)
+        n[bad] = sn[bad]
+        gap = np.where(dn > 1e-12, np.einsum("ij,ij->i", n, d), dist)
+        wt = s_v.vertex_areas(v)
         m = len(v)
-        pb = np.repeat(v[:, None], 3, axis=1)
-        wb = np.zeros((m, 3))
-        wb[:, 0] = 1.0
-        c = Contacts(np.full(m, a, np.int64), np.full(m, b, np.int64), A.faces[f], w, pb, wb,
-                     geom.verts[b][v], -n, gap, np.full(m, mu), np.full(m, -1, np.int64), wt)
+        if side == 0:
+            c = _vertex_contact(v, a, b, Bd.faces[f], w, q, n, gap, np.full(m, mu), np.full(m, -1))
+            c.weight = wt
+        else:
+            # flipped to "a vs b"
+            pb = np.repeat(v[:, None], 3, axis=1)
+            wb = np.zeros((m, 3))
+            wb[:, 0] = 1.0
+            c = Contacts(np.full(m, a, np.int64), np.full(m, b, np.int64), A.faces[f], w, pb, wb,
+                         geom.verts[b][v], -n, gap, np.full(m, mu), np.full(m, -1, np.int64), wt)
         parts.append(c)
     return Contacts.concatenate(parts)
 

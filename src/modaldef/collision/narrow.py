@@ -5,18 +5,22 @@ its closest point on B; it is inside B when it lies behind B's surface there, ju
 pseudo-normal of the feature the closest point lies on (Baerentzen & Aanaes 2005): the face normal
 inside a face, the sum of the two face normals on an edge, the angle-weighted normal at a vertex.
 With these the sign is exact for a closed surface (an interpolated vertex normal is not, in general,
-at edges and corners).  The contact normal of
-a pair is the discrete gradient of the overlap volume: n = normalize(n_B(c) - n_A(v)), the
+at edges and corners).  The contact normal of a pair is the discrete gradient of the overlap volume: n = normalize(n_B(c) - n_A(v)), the
 direction in which moving A out of B removes overlap fastest (for the overlapping volume V,
 dV/dx_A = integral of n_A over the part of A's surface inside B = - integral of n_B over the part of
 B's surface inside A, paper 3.4.2 "a normal based on their overlap"); a cluster's normal is the
 area-weighted sum of its pairs' normals.  Vertices of B against triangles of A are treated the same
 way and flipped, so both sides of an overlap vote.
+
+Per-vertex quantities (normals, areas, pseudo-normals) of a deformed surface are computed only for
+the vertices a query touches (:class:`Surface`, from the one-ring of each vertex), not for the
+whole mesh every step.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
-import scipy.sparse as sp
 
 
 def closest_point_triangle(p, a, b, c):
@@ -62,20 +66,18 @@ def closest_point_triangle(p, a, b, c):
     return q, w
 
 
-def vertex_face_incidence(faces: np.ndarray, n_verts: int) -> sp.csr_matrix:
-    """(n_verts, n_faces) 0/1 incidence, for area-weighted vertex normals by one product."""
-    rows = faces.ravel()
-    cols = np.repeat(np.arange(len(faces)), 3)
-    return sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(n_verts, len(faces)))
+@dataclass(frozen=True)
+class SurfaceTopology:
+    """Frozen connectivity of a closed triangle surface: faces (n_faces, 3); neighbours (n_faces, 3)
+    the face across the edge opposite each corner (-1 on a boundary); the one-ring of each vertex as
+    CSR, ring_ptr (n_verts + 1,) into ring_face and ring_corner (3 n_faces,) (the face and the
+    vertex's corner in it)."""
 
-
-def normals(vertices: np.ndarray, faces: np.ndarray, incidence: sp.csr_matrix):
-    """Face area vectors (n_faces, 3) (normal times twice the area) and unit vertex normals (n_verts, 3)."""
-    tri = vertices[faces]
-    fa = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    vn = incidence @ fa
-    vn /= np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
-    return fa, vn
+    faces: np.ndarray
+    neighbours: np.ndarray
+    ring_ptr: np.ndarray
+    ring_face: np.ndarray
+    ring_corner: np.ndarray
 
 
 def edge_neighbours(faces: np.ndarray) -> np.ndarray:
@@ -94,39 +96,97 @@ def edge_neighbours(faces: np.ndarray) -> np.ndarray:
     return out.reshape(n, 3)
 
 
-def pseudo_normals(vertices: np.ndarray, faces: np.ndarray, face_area: np.ndarray):
-    """Unit face normals (n_faces, 3) and angle-weighted unit vertex normals (n_verts, 3), from the
-    face area vectors (normal times twice the area)."""
-    fn = face_area / np.maximum(np.linalg.norm(face_area, axis=1, keepdims=True), 1e-300)
-    tri = vertices[faces]
-    vn = np.zeros((len(vertices), 3))
-    for k in range(3):
-        e1 = tri[:, (k + 1) % 3] - tri[:, k]
-        e2 = tri[:, (k + 2) % 3] - tri[:, k]
-        ang = np.arctan2(np.linalg.norm(np.cross(e1, e2), axis=1), np.einsum("ij,ij->i", e1, e2))
-        for c in range(3):
-            vn[:, c] += np.bincount(faces[:, k], ang * fn[:, c], minlength=len(vertices))
-    vn /= np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
-    return fn, vn
+def surface_topology(faces: np.ndarray, n_verts: int) -> SurfaceTopology:
+    """Neighbours and one-rings of `faces` over n_verts vertices."""
+    faces = np.asarray(faces, np.int64)
+    flat = faces.ravel()
+    order = np.argsort(flat, kind="stable")
+    ptr = np.zeros(n_verts + 1, np.int64)
+    ptr[1:] = np.cumsum(np.bincount(flat, minlength=n_verts))
+    return SurfaceTopology(faces, edge_neighbours(faces), ptr, order // 3, order % 3)
 
 
-def inside_sign_normals(w: np.ndarray, face: np.ndarray, faces: np.ndarray, face_normals: np.ndarray,
-                        vertex_pseudo: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
-    """(m, 3) pseudo-normals at closest points with barycentric weights w (m, 3) on `face` (m,):
-    the closest-point routine writes exact zeros outside the feature it lands on."""
-    zero = w == 0.0
-    nz = zero.sum(axis=1)
-    out = face_normals[face].copy()
-    e = np.nonzero(nz == 1)[0]
-    if len(e):
-        k = np.argmax(zero[e], axis=1)
-        other = neighbours[face[e], k]
-        out[e] += np.where((other >= 0)[:, None], face_normals[np.maximum(other, 0)], face_normals[face[e]])
-    v = np.nonzero(nz == 2)[0]
-    if len(v):
-        k = np.argmax(~zero[v], axis=1)
-        out[v] = vertex_pseudo[faces[face[v], k]]
-    return out
+class Surface:
+    """One deformed state of a closed surface: vertices (n_verts, 3) on a :class:`SurfaceTopology`.
+    Face area vectors (normal times twice the area) for all faces once; per-vertex quantities for
+    the vertices asked."""
+
+    def __init__(self, vertices: np.ndarray, topology: SurfaceTopology):
+        self.vertices = vertices
+        self.topology = topology
+        self._area = None
+
+    @property
+    def face_area(self) -> np.ndarray:
+        if self._area is None:
+            F, V = self.topology.faces, self.vertices
+            a = V[F[:, 0]]
+            self._area = np.cross(V[F[:, 1]] - a, V[F[:, 2]] - a)
+        return self._area
+
+    def face_normals(self, f: np.ndarray) -> np.ndarray:
+        fa = self.face_area[f]
+        return fa / np.maximum(np.linalg.norm(fa, axis=1, keepdims=True), 1e-300)
+
+    def _ring(self, ids: np.ndarray):
+        t = self.topology
+        start, count = t.ring_ptr[ids], t.ring_ptr[ids + 1] - t.ring_ptr[ids]
+        seg = np.repeat(np.arange(len(ids)), count)
+        pos = np.arange(len(seg)) - np.repeat(np.cumsum(count) - count, count) + np.repeat(start, count)
+        return seg, t.ring_face[pos], t.ring_corner[pos]
+
+    @staticmethod
+    def _sum(seg, vals, n):
+        return np.stack([np.bincount(seg, vals[:, c], minlength=n) for c in range(vals.shape[1])], axis=1)
+
+    def vertex_normals(self, ids: np.ndarray) -> np.ndarray:
+        """(len(ids), 3) area-weighted unit normals."""
+        seg, f, _ = self._ring(ids)
+        vn = self._sum(seg, self.face_area[f], len(ids))
+        return vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
+
+    def vertex_areas(self, ids: np.ndarray) -> np.ndarray:
+        """(len(ids),) a third of the incident faces' areas."""
+        seg, f, _ = self._ring(ids)
+        return np.bincount(seg, np.linalg.norm(self.face_area[f], axis=1), minlength=len(ids)) / 6.0
+
+    def vertex_pseudo(self, ids: np.ndarray) -> np.ndarray:
+        """(len(ids), 3) angle-weighted unit normals (the pseudo-normals of the vertices)."""
+        seg, f, k = self._ring(ids)
+        F, V = self.topology.faces, self.vertices
+        p = V[F[f, k]]
+        e1 = V[F[f, (k + 1) % 3]] - p
+        e2 = V[F[f, (k + 2) % 3]] - p
+        fa = self.face_area[f]
+        ang = np.arctan2(np.linalg.norm(fa, axis=1), np.einsum("ij,ij->i", e1, e2))
+        fn = fa / np.maximum(np.linalg.norm(fa, axis=1, keepdims=True), 1e-300)
+        vn = self._sum(seg, ang[:, None] * fn, len(ids))
+        return vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
+
+    def pseudo_normals(self, w: np.ndarray, face: np.ndarray) -> np.ndarray:
+        """(m, 3) pseudo-normals at points with barycentric weights w (m, 3) on `face` (m,): the
+        closest-point routine writes exact zeros outside the feature a point lands on."""
+        zero = w == 0.0
+        nz = zero.sum(axis=1)
+        out = self.face_normals(face)
+        e = np.nonzero(nz == 1)[0]
+        if len(e):
+            k = np.argmax(zero[e], axis=1)
+            other = self.topology.neighbours[face[e], k]
+            out[e] += np.where((other >= 0)[:, None], self.face_normals(np.maximum(other, 0)), out[e])
+        v = np.nonzero(nz == 2)[0]
+        if len(v):
+            k = np.argmax(~zero[v], axis=1)
+            out[v] = self.vertex_pseudo(self.topology.faces[face[v], k])
+        return out
+
+    def interpolated_normals(self, w: np.ndarray, face: np.ndarray) -> np.ndarray:
+        """(m, 3) unit vertex normals interpolated at barycentric w (m, 3) on `face` (m,)."""
+        F = self.topology.faces[face]
+        ids, inv = np.unique(F.ravel(), return_inverse=True)
+        vn = self.vertex_normals(ids)[inv.reshape(F.shape)]
+        n = np.einsum("ij,ijk->ik", w, vn)
+        return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
 
 
 def _nearest(p, cv, cf, verts_b, faces_b):
@@ -144,55 +204,48 @@ def _nearest(p, cv, cf, verts_b, faces_b):
     return cv[sel], cf[sel], w[sel], q[sel], d2[sel]
 
 
-def vertex_face_gaps(verts_a, vn_a, area_a, verts_b, faces_b, vn_b, cand_vert, cand_face, margin,
-                     pseudo_b=None, chunk: int = 1 << 20):
-    """For candidate (vertex of A, face of B) pairs: per vertex of A its closest point on B.
+def vertex_face_gaps(points_a: np.ndarray, surf_b: Surface, cand_vert, cand_face, margin: float,
+                     chunk: int = 1 << 20):
+    """For candidate (point of A, face of B) pairs: per point its closest point on B.
 
-    pseudo_b: (face unit normals, angle-weighted vertex normals, edge neighbours) of B for the
-    inside test (None: the interpolated vertex normal, inexact at edges and corners).  The
-    candidates come from face boxes, so a vertex's nearest candidate need not be its nearest point
-    on B: a vertex that reads as inside and further than `margin` from every candidate (truly deep,
-    or behind the plane of a far face while its own near faces were not asked) is measured again
-    against all of B's faces.
+    The candidates come from face boxes, so a point's nearest candidate need not be its nearest
+    point on B: a point that reads as inside and further than `margin` from every candidate (truly
+    deep, or behind the plane of a far face while its own near faces were not asked) is measured
+    again against all of B's faces (in chunks of `chunk` pairs).
 
-    Returns (vert (m,), face (m,), weights (m, 3) on face_b's corners, closest (m, 3), normal (m, 3),
-    gap (m,), weight (m,)) for vertices within `margin` of B (gap < 0: inside B); the normal points
-    from B to A (the direction A separates in) and the gap is measured along it.
+    Returns (point (m,), face (m,), weights (m, 3) on the face's corners, closest (m, 3), B's
+    interpolated unit normal there (m, 3), B's unit pseudo-normal there (m, 3), gap (m,)) for the
+    points within `margin` of B (gap < 0: inside B, by the pseudo-normal), or None.
     """
     if not len(cand_vert):
         return None
+    faces_b, verts_b = surf_b.topology.faces, surf_b.vertices
     nf = len(faces_b)
     key = np.unique(cand_vert * np.int64(nf) + cand_face)
-    cv, cf, w, q, d2 = _nearest(verts_a, key // nf, key % nf, verts_b, faces_b)
+    cv, cf, w, q, d2 = _nearest(points_a, key // nf, key % nf, verts_b, faces_b)
 
-    def inside_of(cv, cf, w, q):
-        if pseudo_b is None:
-            sn = np.einsum("ij,ijk->ik", w, vn_b[faces_b[cf]])
-        else:
-            sn = inside_sign_normals(w, cf, faces_b, *pseudo_b)
-        return np.einsum("ij,ij->i", verts_a[cv] - q, sn) < 0
+    def sign_normals(cv, cf, w, q):
+        return surf_b.pseudo_normals(w, cf)
 
-    inside = inside_of(cv, cf, w, q)
+    sn = sign_normals(cv, cf, w, q)
+    inside = np.einsum("ij,ij->i", points_a[cv] - q, sn) < 0
     deep = np.nonzero(inside & (d2 > margin * margin))[0]
     if len(deep):
-        # measure the deep ones against every face (in chunks of `chunk` pairs)
         per = max(1, chunk // nf)
         parts = []
         for s in range(0, len(deep), per):
             ids = cv[deep[s:s + per]]
-            parts.append(_nearest(verts_a, np.repeat(ids, nf), np.tile(np.arange(nf), len(ids)),
+            parts.append(_nearest(points_a, np.repeat(ids, nf), np.tile(np.arange(nf), len(ids)),
                                   verts_b, faces_b))
         dv, dfc, dw, dq, dd2 = (np.concatenate(x) for x in zip(*parts))
         cf[deep], w[deep], q[deep], d2[deep] = dfc, dw, dq, dd2
-        inside[deep] = inside_of(dv, dfc, dw, dq)
-    nb = np.einsum("ij,ijk->ik", w, vn_b[faces_b[cf]])
-    nb /= np.maximum(np.linalg.norm(nb, axis=1, keepdims=True), 1e-300)
-    n = nb - vn_a[cv]
-    nn = np.linalg.norm(n, axis=1, keepdims=True)
-    n = np.where(nn > 1e-12, n / np.maximum(nn, 1e-300), nb)
+        sn[deep] = sign_normals(dv, dfc, dw, dq)
+        inside[deep] = np.einsum("ij,ij->i", points_a[dv] - dq, sn[deep]) < 0
     dist = np.sqrt(d2)
     gap = np.where(inside, -dist, dist)
-    near = gap < margin
-    if not np.any(near):
+    near = np.nonzero(gap < margin)[0]
+    if not len(near):
         return None
-    return cv[near], cf[near], w[near], q[near], n[near], gap[near], area_a[cv[near]]
+    cv, cf, w, q, gap, sn = cv[near], cf[near], w[near], q[near], gap[near], sn[near]
+    sn /= np.maximum(np.linalg.norm(sn, axis=1, keepdims=True), 1e-300)
+    return cv, cf, w, q, surf_b.interpolated_normals(w, cf), sn, gap

@@ -49,7 +49,15 @@ class ContactProblem:
 
 
 def problem(contacts, joint_rows: Rows | None) -> ContactProblem:
-    """Rows for contacts (normals, tangents where mu > 0) and joint rows."""
+    """Rows for contacts (normals, tangents where mu > 0) and joint rows (kept with the contacts:
+    both stages of a step ask for the same)."""
+    key = ("problem", id(joint_rows))
+    if key not in contacts.cache:
+        contacts.cache[key] = _problem(contacts, joint_rows)
+    return contacts.cache[key]
+
+
+def _problem(contacts, joint_rows: Rows | None) -> ContactProblem:
     m = len(contacts)
     parts = [contact_rows(contacts)]
     nj = 0 if joint_rows is None else len(joint_rows)
@@ -165,7 +173,9 @@ def _stick_solve(Kp, Ki, K1, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_
     # statically indeterminate contacts (more rows than freedoms): a small compliance picks the
     # least-norm forces, spread over the contacts rather than at the corners of their cones
     Kreg = Kp + reg * float(np.max(np.diag(Kp))) * np.eye(n)
-    S = lam_n[fric] > 0
+    # contacts carrying less than the solver's tolerance are unloaded (no friction)
+    S = lam_n[fric] > 1e-7 * max(float(np.max(np.abs(lam_n))), 1e-300)
+    first = True
     for _ in range(tries):
         # the loaded contacts' start slip is stopped (the unloaded have no budget for it)
         idx = np.nonzero(S)[0]
@@ -173,10 +183,30 @@ def _stick_solve(Kp, Ki, K1, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_
         imp = np.zeros(2 * mf)
         if len(idx):
             imp[rt] = fr.stop(K1[np.ix_(rt, rt)], v0[rt])
+            # sliding (or just struck): stopping the slip takes more than twice the budget of the
+            # frictionless normal forces, so do not try the QPs
+            if np.sum(np.hypot(imp[idx], imp[mf + idx])) > 2.0 * h * np.sum(mu[idx] * lam_n[fric][idx]):
+                return None
         c = np.concatenate([e + Ki[:nn, nn:] @ imp, dx + Ki[nn:, nn:] @ imp])
+        if first:
+            # cheapest first: only the loaded contacts stick, no cone in the QP (bounds only); it
+            # stands when the loaded set stays and every friction lies inside its disk
+            first = False
+            sel = np.concatenate([np.arange(nn), nn + rt])
+            lam = solver(Kreg[np.ix_(sel, sel)], c[sel], np.concatenate([lo, -inf[:len(rt)]]),
+                         np.concatenate([up, inf[:len(rt)]]))
+            new_n = lam[:nn]
+            held = np.zeros(2 * mf)
+            held[rt] = lam[nn:]
+            loaded = new_n[fric] > 1e-7 * max(float(np.max(np.abs(new_n))), 1e-300)
+            budget = np.where(loaded, mu * np.maximum(new_n[fric], 0.0), 0.0)
+            tot = imp + h * held
+            if np.array_equal(loaded, S) and np.all(
+                    (np.hypot(held[:mf], held[mf:]) < budget * (1 - 1e-6))[idx]
+                    & (np.hypot(tot[:mf], tot[mf:]) <= h * budget)[idx]):
+                return new_n, held, imp
         lam = solver(Kreg, c, np.concatenate([lo, -inf]), np.concatenate([up, inf]), A, np.zeros(len(A)))
         new_n, held = lam[:nn], lam[nn:]
-        # contacts carrying less than the solver's tolerance are unloaded (no friction)
         loaded = new_n[fric] > 1e-7 * max(float(np.max(np.abs(new_n))), 1e-300)
         budget = np.where(loaded, mu * np.maximum(new_n[fric], 0.0), 0.0)
         if not np.any(S & ~loaded):
@@ -190,7 +220,8 @@ def _stick_solve(Kp, Ki, K1, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_
     slip = Kreg[nn:] @ lam + c[nn:]
     lift = mu * np.hypot(slip[:mf], slip[mf:])
     tot = imp + h * held
-    fits = (np.hypot(tot[:mf], tot[mf:]) <= h * budget * (1 + 1e-9)) & \
+    # (a friction at a polygon corner is on the disk: the start impulse may take it a hair past)
+    fits = (np.hypot(tot[:mf], tot[mf:]) <= h * budget * (1 + 1e-3)) & \
         (np.hypot(imp[:mf], imp[mf:]) <= h * budget * (1 + 1e-9))
     ok = np.where(loaded, fits, True) & (lift <= gap_tol)
     if not np.all(ok):
@@ -206,7 +237,8 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
 
     ext = (F, tau, g) the other held forces.  Returns ((F, tau, g) of the held constraint forces,
     normal forces (m,), the start state: `state` with the friction impulses applied (`state` itself
-    when there are none); advance the start state with the held forces.  gap_tol [m]: when the end
+    when there are none), and the end state (the start state advanced by h with ext and the held
+    forces) when it was made on the way, else None.  gap_tol [m]: when the end
     gaps of the contacts miss their linear prediction by more (the rotation over the step is not
     linear in the torque: fast spins), the normal forces are re-solved with the miss added (two
     Newton corrections at most).  slop [m]: penetrations at the start shallower than this are held
@@ -218,7 +250,7 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
     n_modes = state.modal.shape[1]
     if len(contacts) == 0 and nj == 0:
         B = bodies.n_bodies
-        return (np.zeros((B, 3)), np.zeros((B, 3)), np.zeros(n_modes)), np.zeros(0), state
+        return (np.zeros((B, 3)), np.zeros((B, 3)), np.zeros(n_modes)), np.zeros(0), state, None
     prob = problem(contacts, joint_rows)
     nn = prob.n_normal
     rows = prob.rows
@@ -257,7 +289,8 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
         if stuck is not None:
             lam_n, lam_t, imp_t = stuck
             iters = 0
-        for _ in range(iters):
+        last_change = np.inf
+        for it in range(iters):
             budget = mu * np.maximum(lam_n[fric], 0.0)                          # [N]
             # the step's friction as one held force against the slip at its end (the paper's rule) ...
             total = _friction(friction_model, Kvt, vt + Kvtn @ lam_n, budget, solver, None)
@@ -271,19 +304,23 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
                       + h * np.linalg.norm(new_n - lam_n))
             scale = h * (np.linalg.norm(new_t) + np.linalg.norm(new_n)) + np.linalg.norm(new_i) + 1e-300
             lam_t, imp_t, lam_n = new_t, new_i, new_n
-            if change <= 1e-9 * scale:
+            # converged, or cycling between stick/slide sets (no progress): the last normal solve is
+            # exact for the friction it was given
+            if change <= 1e-4 * scale or (it > 1 and change >= last_change):
                 break
+            last_change = change
     start = state
     if mf and np.any(imp_t):
         start = apply_impulse(bodies, state, lin, np.concatenate([np.zeros(nn), imp_t]))
+    end = None                         # the end state of the final forces, when it is known
     if m and np.isfinite(gap_tol):
         coupled = (Kpnt @ lam_t + Kint @ imp_t) if mf else np.zeros(nn)
-        for _ in range(2):
+        for _ in range(3):
             gen = generalized(bodies, lin, np.concatenate([lam_n, lam_t]), n_modes)
             end = advance(bodies, transitions, start, h, ext[0] + gen[0], ext[1] + gen[1], ext[2] + gen[2],
                           inertial=inertial)
             miss = row_values(bodies, end, rn) - target - (e + Knn @ lam_n + coupled)
-            if np.max(np.abs(miss[:m])) <= gap_tol:
+            if np.max(np.abs(miss[:m])) <= gap_tol or _ == 2:
                 break
             e = e + miss
             lam_n = solver(Knn, e + coupled, lo, up)
@@ -302,4 +339,5 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
             if np.max(np.abs(res)) < 1e-13:
                 break
             lam[jr] -= np.linalg.lstsq(Kjj, res, rcond=None)[0]
-    return generalized(bodies, lin, lam, n_modes), lam[:prob.n_contacts], start
+        end = None
+    return generalized(bodies, lin, lam, n_modes), lam[:prob.n_contacts], start, end

@@ -27,12 +27,14 @@ import numpy as np
 FRICTION_MODELS = ("clamped", "coulomb")
 
 
-def _pinv_solve(K: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """Minimum-norm least-squares K x = rhs (K symmetric PSD, maybe singular)."""
+def _pinv_solve(K: np.ndarray, rhs: np.ndarray, rcond: float = 1e-7) -> np.ndarray:
+    """Minimum-norm least-squares K x = rhs (K symmetric PSD, maybe singular), leaving out the
+    directions stiffer than 1/rcond times the softest (they cannot slip, and their round-off would
+    come back amplified)."""
     if len(rhs) == 0:
         return np.zeros(0)
     ev, U = np.linalg.eigh(0.5 * (K + K.T))
-    keep = ev > 1e-9 * max(float(ev.max()), 1e-300)
+    keep = ev > rcond * max(float(ev[-1]), 1e-300)
     return U[:, keep] @ ((U[:, keep].T @ rhs) / ev[keep])
 
 
@@ -54,14 +56,16 @@ def no_gain(K: np.ndarray, c: np.ndarray, x: np.ndarray, alpha: float | None) ->
     return x * min(max(s, 0.0), 1.0)
 
 
-def clamped(K: np.ndarray, c: np.ndarray, radius: np.ndarray, alpha: float | None = 0.5) -> np.ndarray:
+def clamped(K: np.ndarray, c: np.ndarray, radius: np.ndarray, alpha: float | None = 0.5,
+            rounds: int = 4) -> np.ndarray:
     """Tangential multipliers (2m,) (pairs per contact: t1 rows then t2 rows) from the tangent
     response K (2m, 2m), the slip without friction c (2m,) and the disk radii (m,).
 
     The no-slip forces of the contacts still sticking are solved together (minimum-norm least
     squares: with more tangent rows than freedoms K is singular); a contact whose no-slip force
     leaves its disk slides with its radius against its slip, and the rest are re-solved with the
-    sliding forces known, until no more contacts start to slide.  Then a sliding force that would
+    sliding forces known, until no more contacts start to slide (at most `rounds` solves; past
+    them, the no-slip forces left are clamped to their disks).  Then a sliding force that would
     reverse its contact's slip is cut back to the force that stops it, and the whole solution to no
     energy gain (:func:`no_gain` with `alpha`; None: leave that to the caller).
     """
@@ -71,7 +75,15 @@ def clamped(K: np.ndarray, c: np.ndarray, radius: np.ndarray, alpha: float | Non
     cap = np.maximum(radius, 0.0)
     slide = cap <= 0
     out = np.zeros((m, 2))
-    for _ in range(m + 1):
+    # contacts slipping ten times faster than their budget could stop on its own slide from the start
+    i = np.arange(m)
+    stiff = K[i, i] + K[m + i, m + i]                        # >= the 2x2 block's largest eigenvalue
+    speed = np.hypot(c[:m], c[m:])
+    sure = ~slide & (speed > 10.0 * cap * stiff)
+    if np.any(sure):
+        out[sure] = -np.stack([c[:m][sure], c[m:][sure]], axis=1) / speed[sure, None] * cap[sure, None]
+        slide |= sure
+    for round_ in range(rounds):
         stick = np.nonzero(~slide)[0]
         if not len(stick):
             break
@@ -80,14 +92,21 @@ def clamped(K: np.ndarray, c: np.ndarray, radius: np.ndarray, alpha: float | Non
         rhs = -(c[rows] + K[rows] @ flat)
         star = _pinv_solve(K[np.ix_(rows, rows)], rhs)
         s2 = np.stack([star[:len(stick)], star[len(stick):]], axis=1)
-        mag = np.linalg.norm(s2, axis=1)
+        mag = np.hypot(s2[:, 0], s2[:, 1])
         over = mag > cap[stick] * (1 + 1e-9)
         if not np.any(over):
             out[stick] = s2
             break
-        # the contacts furthest outside their disk slide first (the others may then stick)
+        if round_ == rounds - 1:
+            # out of rounds: the rest keep their no-slip forces, clamped to their disks
+            scale = np.where(over, cap[stick] / np.maximum(mag, 1e-300), 1.0)
+            out[stick] = s2 * scale[:, None]
+            slide[stick[over]] = True
+            break
+        # the contacts furthest outside their disk slide first (the others may then stick): those
+        # beyond the geometric mean of 1 and the largest excess, so a few rounds settle many contacts
         ratio = mag / np.maximum(cap[stick], 1e-300)
-        worst = stick[over & (ratio >= 0.999 * np.max(ratio[over]))]
+        worst = stick[over & (ratio >= np.sqrt(np.max(ratio[over])))]
         v2 = np.stack([c[worst], c[m + worst]], axis=1)
         speed = np.linalg.norm(v2, axis=1)
         j = np.searchsorted(stick, worst)

@@ -15,7 +15,7 @@ the exact transition.  K is symmetric positive semi-definite: the contact proble
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -50,6 +50,7 @@ class Rows:
     direction: np.ndarray
     lower: np.ndarray
     upper: np.ndarray
+    _sides: dict = field(default_factory=dict, repr=False, compare=False)   # see _points
 
     def __len__(self) -> int:
         return int(self.body_a.shape[0])
@@ -102,11 +103,25 @@ class Linearization:
     Iw: np.ndarray
 
 
-def _side_points(bodies: BodySet, b: int, pts: np.ndarray, w: np.ndarray, z: np.ndarray):
-    body = bodies.bodies[b]
-    X = np.einsum("ej,ejk->ek", w, body.point_rest[pts])
-    Bp = np.einsum("ej,ejkl->ekl", w, body.point_basis[pts])
-    return X + Bp @ z, Bp
+def _points(bodies: BodySet, rows: Rows, side: int):
+    """[(body, rows of it (e,), rest points X (e, 3), basis B_p (e, 3, n_modes_b))] of one side of
+    `rows`, body frame: fixed for the rows, so computed once and kept with them."""
+    if side not in rows._sides:
+        body_ids = rows.body_a if side == 0 else rows.body_b
+        pts = rows.pts_a if side == 0 else rows.pts_b
+        w = rows.w_a if side == 0 else rows.w_b
+        out = []
+        for b in np.unique(body_ids):
+            if b < 0:
+                continue
+            b = int(b)
+            sel = np.nonzero(body_ids == b)[0]
+            body = bodies.bodies[b]
+            X = np.einsum("ej,ejk->ek", w[sel], body.point_rest[pts[sel]])
+            Bp = np.einsum("ej,ejkl->ekl", w[sel], body.point_basis[pts[sel]])
+            out.append((b, sel, X, Bp))
+        rows._sides[side] = out
+    return rows._sides[side]
 
 
 def linearize(bodies: BodySet, state: State, rows: Rows, R: np.ndarray | None = None) -> Linearization:
@@ -114,17 +129,10 @@ def linearize(bodies: BodySet, state: State, rows: Rows, R: np.ndarray | None = 
     R = quat.to_matrix(state.orientation) if R is None else R
     entries = {}
     for side in (0, 1):
-        body_ids = rows.body_a if side == 0 else rows.body_b
-        pts = rows.pts_a if side == 0 else rows.pts_b
-        w = rows.w_a if side == 0 else rows.w_b
         sign = 1.0 if side == 0 else -1.0
-        for b in np.unique(body_ids):
-            if b < 0:
-                continue
-            b = int(b)
-            sel = np.nonzero(body_ids == b)[0]
+        for b, sel, X, Bp in _points(bodies, rows, side):
             z = state.modal[0, bodies.modes_of(b)]
-            pl, Bp = _side_points(bodies, b, pts[sel], w[sel], z)
+            pl = X + Bp @ z
             d = sign * rows.direction[sel]
             r = pl @ R[b].T
             Jt, Jr = d, _cross(r, d)
@@ -163,8 +171,8 @@ def generalized(bodies: BodySet, lin: Linearization, lam: np.ndarray, n_modes: i
 def row_values(bodies: BodySet, state: State, rows: Rows, R: np.ndarray | None = None) -> np.ndarray:
     """(n_rows,) d . (p_a - p_b) at `state` for the rows' material points (directions fixed)."""
     R = quat.to_matrix(state.orientation) if R is None else R
-    pa = _world(bodies, state, R, rows.body_a, rows.pts_a, rows.w_a, rows.world_b)
-    pb = _world(bodies, state, R, rows.body_b, rows.pts_b, rows.w_b, rows.world_b)
+    pa = _world(bodies, state, R, rows, 0)
+    pb = _world(bodies, state, R, rows, 1)
     return np.einsum("ij,ij->i", rows.direction, pa - pb)
 
 
@@ -172,33 +180,24 @@ def row_velocities(bodies: BodySet, state: State, rows: Rows, R: np.ndarray | No
     """(n_rows,) d . (v_a - v_b) at `state` (paper eq. 19 at each point)."""
     R = quat.to_matrix(state.orientation) if R is None else R
     w = bodies.angular_velocity(state, R)
-    va = _world_vel(bodies, state, R, w, rows.body_a, rows.pts_a, rows.w_a)
-    vb = _world_vel(bodies, state, R, w, rows.body_b, rows.pts_b, rows.w_b)
+    va = _world_vel(bodies, state, R, w, rows, 0)
+    vb = _world_vel(bodies, state, R, w, rows, 1)
     return np.einsum("ij,ij->i", rows.direction, va - vb)
 
 
-def _world(bodies, state, R, body_ids, pts, w, world):
-    out = np.array(world, float, copy=True)
-    for b in np.unique(body_ids):
-        if b < 0:
-            continue
-        b = int(b)
-        sel = body_ids == b
-        pl, _ = _side_points(bodies, b, pts[sel], w[sel], state.modal[0, bodies.modes_of(b)])
+def _world(bodies, state, R, rows, side):
+    out = np.array(rows.world_b, float, copy=True)
+    for b, sel, X, Bp in _points(bodies, rows, side):
+        pl = X + Bp @ state.modal[0, bodies.modes_of(b)]
         out[sel] = pl @ R[b].T + state.position[b]
     return out
 
 
-def _world_vel(bodies, state, R, omega, body_ids, pts, w):
-    out = np.zeros((len(body_ids), 3))
-    for b in np.unique(body_ids):
-        if b < 0:
-            continue
-        b = int(b)
-        sel = body_ids == b
+def _world_vel(bodies, state, R, omega, rows, side):
+    out = np.zeros((len(rows), 3))
+    for b, sel, X, Bp in _points(bodies, rows, side):
         s = bodies.modes_of(b)
-        pl, Bp = _side_points(bodies, b, pts[sel], w[sel], state.modal[0, s])
-        r = pl @ R[b].T
+        r = (X + Bp @ state.modal[0, s]) @ R[b].T
         out[sel] = state.velocity[b] + _cross(omega[b], r) + (Bp @ state.modal[1, s]) @ R[b].T
     return out
 

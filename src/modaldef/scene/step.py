@@ -84,6 +84,7 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
     info = StepInfo()
     h_left = world.dt
     t_end = state.time + world.dt
+    halvings = 4
     for sub in range(world.max_substeps):
         info.n_substeps += 1
         if geom is None:
@@ -97,8 +98,8 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
             pf, fn = penalty_forces(bodies, tr, state, pen, h_left, world.penalty_stiffness,
                                     world.penalty_damping)                     # contact: penalty
             ext = _add(ext, pf)
-            jf, _, _ = force_stage(bodies, tr, state, h_left, ext, Contacts.empty(), world.joint_rows,
-                                   world.friction_model, solver, world.inertial_loads)   # joints
+            jf, _, _, _ = force_stage(bodies, tr, state, h_left, ext, Contacts.empty(), world.joint_rows,
+                                      world.friction_model, solver, world.inertial_loads)   # joints
             new = advance(bodies, tr, state, h_left, *_add(ext, jf), inertial=world.inertial_loads)
             info.normal_forces = fn
             state, geom, raw = new, None, None
@@ -108,12 +109,13 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
                                   solver, world.approach_tolerance)            # contact: impulses
         h = h_left
         for grow in range(6):
-            cf, fn, start = force_stage(bodies, tr, state, h, ext, contacts, world.joint_rows,
-                                        world.friction_model, solver, world.inertial_loads,
-                                        gap_tol=0.01 * world.penetration_tolerance,
-                                        slop=0.01 * world.penetration_tolerance)  # contact: forces
+            cf, fn, start, new = force_stage(bodies, tr, state, h, ext, contacts, world.joint_rows,
+                                             world.friction_model, solver, world.inertial_loads,
+                                             gap_tol=0.01 * world.penetration_tolerance,
+                                             slop=0.01 * world.penetration_tolerance)  # contact: forces
             total = _add(ext, cf)
-            new = advance(bodies, tr, start, h, *total, inertial=world.inertial_loads)  # oscillators + rigid
+            if new is None:
+                new = advance(bodies, tr, start, h, *total, inertial=world.inertial_loads)  # oscillators + rigid
             geom1 = geometry(bodies, cm, new)                                   # collision at the end
             raw1 = detect(bodies, cm, geom1, world.margin)
             deep = raw1.take(raw1.gap < -world.penetration_tolerance)
@@ -128,10 +130,11 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
             extra = _not_in(deep.take(touching), contacts)
             if len(extra):
                 contacts = Contacts.concatenate([contacts, extra])
-            elif h > world.dt / 64:
+            elif halvings and h > world.dt / 64:
                 # represented, yet their end gaps missed the linear prediction (a fast spin over a
-                # long step): solve a shorter sub-step
+                # long step): solve a shorter sub-step (a few times per step at most)
                 h *= 0.5
+                halvings -= 1
             else:
                 break
         info.normal_forces = fn
