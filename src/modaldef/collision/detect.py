@@ -38,6 +38,7 @@ class SurfaceGroup:
     basis_t: np.ndarray | None
     tree: AABBTree
     topology: SurfaceTopology
+    face_reach: float = np.inf    # the largest face extent at rest, with room for deformation [m]
 
 
 @dataclass(frozen=True)
@@ -78,7 +79,8 @@ def collision_model(bodies: BodySet, grounds=(), body_pairs: bool = True) -> Col
         if b.n_modes:
             basis_t = np.ascontiguousarray(b.render_basis.reshape(b.n_render * 3, b.n_modes).T, np.float32)
         groups.append(SurfaceGroup(np.array(ids, np.int64), np.ascontiguousarray(b.render_rest), basis_t,
-                                   build_tree(lo, hi, b.faces), surface_topology(b.faces, b.n_render)))
+                                   build_tree(lo, hi, b.faces), surface_topology(b.faces, b.n_render),
+                                   2.0 * float(np.max(hi - lo))))
         group_of[ids] = g
         slot_of[ids] = np.arange(len(ids))
     return CollisionModel(tuple(groups), tuple(grounds), body_pairs, group_of, slot_of)
@@ -190,22 +192,29 @@ def broad_phase(geom: Geometry, margin: float) -> np.ndarray:
 
 def face_pairs(cm: CollisionModel, geom: Geometry, a: int, b: int, margin: float, brute: int = 1 << 16):
     """Face pairs (ia, ib) of bodies a and b whose boxes overlap within `margin`.  Only faces whose
-    boxes reach the overlap of the two root boxes can pair; when there are few of them (at most
-    `brute` pairs, the usual contact patch) they are all tested at once, otherwise the two trees
-    are walked."""
-    ta, tb = cm.tree(a), cm.tree(b)
+    boxes reach the overlap of the two root boxes can pair: those with a vertex within a face's
+    reach of it are boxed and tested against it; when few remain (at most `brute` pairs, the usual
+    contact patch) they are all tested at once, otherwise the two trees are walked."""
     lo = np.maximum(geom.root_lo[a], geom.root_lo[b]) - margin
     hi = np.minimum(geom.root_hi[a], geom.root_hi[b]) + margin
-    (alo, ahi), (blo, bhi) = geom.leaf_boxes(cm, a), geom.leaf_boxes(cm, b)
-    ha = np.nonzero(np.all((alo - margin <= hi) & (lo - margin <= ahi), axis=1))[0]
-    hb = np.nonzero(np.all((blo - margin <= hi) & (lo - margin <= bhi), axis=1))[0]
-    if not len(ha) or not len(hb):
+    near = []
+    for body in (a, b):
+        grp = cm.groups[int(cm.group_of[body])]
+        V, F = geom.verts[body], grp.topology.faces
+        r = grp.face_reach + margin
+        inside = np.all((V >= lo - r) & (V <= hi + r), axis=1)
+        f = np.nonzero(inside[F].any(axis=1))[0]
+        flo, fhi = face_boxes(V, F[f])
+        hit = np.all((flo - margin <= hi) & (lo - margin <= fhi), axis=1)
+        near.append((f[hit], flo[hit], fhi[hit]))
+    (fa, alo, ahi), (fb, blo, bhi) = near
+    if not len(fa) or not len(fb):
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    if len(ha) * len(hb) > brute:
-        return query_pairs(ta, geom.boxes(cm, a), tb, geom.boxes(cm, b), margin)
-    ov = np.all((alo[ha][:, None] - margin <= bhi[hb][None]) & (blo[hb][None] - margin <= ahi[ha][:, None]), axis=2)
+    if len(fa) * len(fb) > brute:
+        return query_pairs(cm.tree(a), geom.boxes(cm, a), cm.tree(b), geom.boxes(cm, b), margin)
+    ov = np.all((alo[:, None] - margin <= bhi[None]) & (blo[None] - margin <= ahi[:, None]), axis=2)
     i, j = np.nonzero(ov)
-    return ta.leaf_prim[ha[i]], tb.leaf_prim[hb[j]]
+    return fa[i], fb[j]
 
 
 def pair_contacts(bodies: BodySet, cm: CollisionModel, geom: Geometry, a: int, b: int,
@@ -279,6 +288,13 @@ def cluster_contacts(contacts: Contacts, geom: Geometry, radius: float) -> Conta
     cluster's area-weighted mean normal for body pairs (the plane's normal for grounds)."""
     if len(contacts) == 0 or radius <= 0:
         return contacts
+    key = ("clustered", radius)
+    if key not in contacts.cache:          # the end of a step and the start of the next ask alike
+        contacts.cache[key] = _cluster_contacts(contacts, geom, radius)
+    return contacts.cache[key]
+
+
+def _cluster_contacts(contacts: Contacts, geom: Geometry, radius: float) -> Contacts:
     pa = point_a_world(contacts, geom)
     group = (contacts.body_a * 1_000_003 + contacts.body_b + 1) * 64 + contacts.ground + 1
     labels, rep = cluster(pa, group, contacts.gap, radius)

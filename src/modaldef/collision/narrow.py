@@ -108,24 +108,29 @@ def surface_topology(faces: np.ndarray, n_verts: int) -> SurfaceTopology:
 
 class Surface:
     """One deformed state of a closed surface: vertices (n_verts, 3) on a :class:`SurfaceTopology`.
-    Face area vectors (normal times twice the area) for all faces once; per-vertex quantities for
-    the vertices asked."""
+    Face area vectors (normal times twice the area) and per-vertex quantities only for the faces
+    and vertices asked."""
 
     def __init__(self, vertices: np.ndarray, topology: SurfaceTopology):
         self.vertices = vertices
         self.topology = topology
-        self._area = None
+        nf = len(topology.faces)
+        self._area = np.empty((nf, 3))
+        self._have = np.zeros(nf, bool)
 
-    @property
-    def face_area(self) -> np.ndarray:
-        if self._area is None:
-            F, V = self.topology.faces, self.vertices
+    def face_area(self, f: np.ndarray) -> np.ndarray:
+        """(len(f), 3) area vectors of faces f (each computed once)."""
+        need = f[~self._have[f]]
+        if len(need):
+            need = np.unique(need)
+            F, V = self.topology.faces[need], self.vertices
             a = V[F[:, 0]]
-            self._area = np.cross(V[F[:, 1]] - a, V[F[:, 2]] - a)
-        return self._area
+            self._area[need] = np.cross(V[F[:, 1]] - a, V[F[:, 2]] - a)
+            self._have[need] = True
+        return self._area[f]
 
     def face_normals(self, f: np.ndarray) -> np.ndarray:
-        fa = self.face_area[f]
+        fa = self.face_area(f)
         return fa / np.maximum(np.linalg.norm(fa, axis=1, keepdims=True), 1e-300)
 
     def _ring(self, ids: np.ndarray):
@@ -142,13 +147,13 @@ class Surface:
     def vertex_normals(self, ids: np.ndarray) -> np.ndarray:
         """(len(ids), 3) area-weighted unit normals."""
         seg, f, _ = self._ring(ids)
-        vn = self._sum(seg, self.face_area[f], len(ids))
+        vn = self._sum(seg, self.face_area(f), len(ids))
         return vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
 
     def vertex_areas(self, ids: np.ndarray) -> np.ndarray:
         """(len(ids),) a third of the incident faces' areas."""
         seg, f, _ = self._ring(ids)
-        return np.bincount(seg, np.linalg.norm(self.face_area[f], axis=1), minlength=len(ids)) / 6.0
+        return np.bincount(seg, np.linalg.norm(self.face_area(f), axis=1), minlength=len(ids)) / 6.0
 
     def vertex_pseudo(self, ids: np.ndarray) -> np.ndarray:
         """(len(ids), 3) angle-weighted unit normals (the pseudo-normals of the vertices)."""
@@ -157,7 +162,7 @@ class Surface:
         p = V[F[f, k]]
         e1 = V[F[f, (k + 1) % 3]] - p
         e2 = V[F[f, (k + 2) % 3]] - p
-        fa = self.face_area[f]
+        fa = self.face_area(f)
         ang = np.arctan2(np.linalg.norm(fa, axis=1), np.einsum("ij,ij->i", e1, e2))
         fn = fa / np.maximum(np.linalg.norm(fa, axis=1, keepdims=True), 1e-300)
         vn = self._sum(seg, ang[:, None] * fn, len(ids))

@@ -24,28 +24,81 @@ Friction (contact.friction) never adds energy in either stage.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from . import friction as fr
-from .rows import (Rows, contact_rows, generalized, linearize, response, row_values, row_velocities,
-                   tangent_basis)
+from .rows import (Rows, contact_rows, generalized, linearize, response, responses, row_values,
+                   row_velocities, tangent_basis)
 
 
 @dataclass
 class ContactProblem:
-    """Rows of one solve: [normals (m), joints (n_j), t1 (m_f), t2 (m_f)] and their bookkeeping."""
+    """Rows of one solve: [normals (m), joints (n_j), t1 (m_f), t2 (m_f)] and their bookkeeping;
+    parts: the independent sub-problems (bodies linked by contacts or joints), each (normal rows,
+    friction contacts) as index arrays into [0, n_normal) and [0, m_f)."""
 
     rows: Rows
     n_contacts: int
     n_joint: int
     fric: np.ndarray       # (m_f,) indices of the contacts with friction
     mu: np.ndarray         # (m_f,)
+    parts: tuple = ()
+    cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def n_normal(self) -> int:
         return self.n_contacts + self.n_joint
+
+    def part(self, i: int):
+        """(rows of part i into the full row set: normals then t1 then t2, its normal rows, the
+        normal row of each of its friction contacts within them, their mu)."""
+        nc, fc = self.parts[i]
+        nn, mf = self.n_normal, len(self.fric)
+        sel = np.concatenate([nc, nn + fc, nn + mf + fc])
+        return sel, nc, np.searchsorted(nc, self.fric[fc]), self.mu[fc]
+
+
+def _linear(bodies, state, prob: ContactProblem):
+    """(Linearization, impulse response K1) of the problem's rows at `state`; both stages of a step
+    see the same positions (impulses change only velocities), so they are made once."""
+    key = (state.position.tobytes(), state.orientation.tobytes(), state.modal[0].tobytes())
+    got = prob.cache.get("linear")
+    if got is None or got[0] != key:
+        lin = linearize(bodies, state, prob.rows)
+        got = (key, lin, response(bodies, lin, 1.0, 1.0, 1.0))
+        prob.cache["linear"] = got
+    return got[1], got[2]
+
+
+def _parts(rows: Rows, nn: int, fric: np.ndarray):
+    """Independent sub-problems: the connected components of the bodies under the normal (and joint)
+    rows; a problem over bodies that do not touch splits into blocks, each solved alone."""
+    a, b = rows.body_a[:nn], rows.body_b[:nn]
+    if nn == 0:
+        return ()
+    ids = np.unique(np.concatenate([a, b[b >= 0]]))
+    pos = {int(x): i for i, x in enumerate(ids)}
+    parent = list(range(len(ids)))
+
+    def root(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for x, y in zip(a.tolist(), b.tolist()):
+        if y >= 0:
+            rx, ry = root(pos[x]), root(pos[y])
+            if rx != ry:
+                parent[rx] = ry
+    label = np.array([root(pos[int(x)]) for x in a.tolist()])
+    flabel = label[fric] if len(fric) else np.zeros(0, np.int64)
+    out = []
+    for lab in np.unique(label):
+        out.append((np.nonzero(label == lab)[0], np.nonzero(flabel == lab)[0]))
+    return tuple(out)
 
 
 def problem(contacts, joint_rows: Rows | None) -> ContactProblem:
@@ -69,22 +122,21 @@ def _problem(contacts, joint_rows: Rows | None) -> ContactProblem:
         t1, t2 = tangent_basis(c.normal)
         parts.append(contact_rows(c, t1, -np.inf))
         parts.append(contact_rows(c, t2, -np.inf))
-    return ContactProblem(Rows.concatenate(parts), m, nj, fric, contacts.friction[fric] if m else np.zeros(0))
+    rows = Rows.concatenate(parts)
+    return ContactProblem(rows, m, nj, fric, contacts.friction[fric] if m else np.zeros(0),
+                          _parts(rows, m + nj, fric))
 
 
-def _solve(prob: ContactProblem, Kn, cn, Kt, ct, Knt, Ktn, friction_model: str, solver, iters: int = 12):
-    """Normal (+ joint) multipliers and tangential ones; see contact.friction."""
-    rows = prob.rows
-    nn = prob.n_normal
-    lo, up = rows.lower[:nn], rows.upper[:nn]
+def _solve(lo, up, fric, mu, Kn, cn, Kt, ct, Knt, Ktn, friction_model: str, solver, iters: int = 12):
+    """Normal (+ joint) multipliers and tangential ones of one part (fric: the normal row of each
+    friction contact); see contact.friction."""
     lam_n = solver(Kn, cn, lo, up)
-    if not len(prob.fric):
+    if not len(fric):
         return lam_n, np.zeros(0)
-    lam_t = np.zeros(2 * len(prob.fric))
-    for it in range(iters if friction_model == "coulomb" else 2):
-        ln = lam_n[prob.fric]
+    lam_t = np.zeros(2 * len(fric))
+    for it in range(iters if friction_model == "coulomb" else 1):
         vt = ct + Ktn @ lam_n
-        new_t = _friction(friction_model, Kt, vt, prob.mu * np.maximum(ln, 0.0), solver, 0.5)
+        new_t = _friction(friction_model, Kt, vt, mu * np.maximum(lam_n[fric], 0.0), solver, 0.5)
         new_n = solver(Kn, cn + Knt @ new_t, lo, up)
         change = np.linalg.norm(new_t - lam_t) + np.linalg.norm(new_n - lam_n)
         scale = np.linalg.norm(new_t) + np.linalg.norm(new_n) + 1e-300
@@ -109,13 +161,18 @@ def velocity_stage(bodies, state, contacts, joint_rows, friction_model: str, sol
     m = prob.n_contacts
     if nj == 0 and not np.any(v[:m] < -approach_tol):
         return state, None
-    lin = linearize(bodies, state, prob.rows)
-    K = response(bodies, lin, 1.0, 1.0, 1.0)
+    lin, K = _linear(bodies, state, prob)
     nn = prob.n_normal
-    lam_n, lam_t = _solve(prob, K[:nn, :nn], v[:nn], K[nn:, nn:], v[nn:], K[:nn, nn:], K[nn:, :nn],
-                          friction_model, solver)
-    lam = np.concatenate([lam_n, lam_t])
-    return apply_impulse(bodies, state, lin, lam), lam_n[:m]
+    lam = np.zeros(len(prob.rows))
+    for i in range(len(prob.parts)):
+        sel, nc, fl, mu = prob.part(i)
+        if not np.any(nc >= m) and not np.any(v[nc] < -approach_tol):
+            continue                                      # nothing approaches in this part
+        Ks, vs, k = K[np.ix_(sel, sel)], v[sel], len(nc)
+        lam_n, lam_t = _solve(prob.rows.lower[nc], prob.rows.upper[nc], fl, mu, Ks[:k, :k], vs[:k],
+                              Ks[k:, k:], vs[k:], Ks[:k, k:], Ks[k:, :k], friction_model, solver)
+        lam[sel] = np.concatenate([lam_n, lam_t])
+    return apply_impulse(bodies, state, lin, lam), lam[:m]
 
 
 def _friction(friction_model: str, K, c, radius, solver, alpha):
@@ -230,6 +287,45 @@ def _stick_solve(Kp, Ki, K1, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_
     return new_n, held, imp
 
 
+def _held(Kp, Kv, Ki, K1, e, v0, vt, dx, lo, up, fric, mu, h, friction_model, solver, gap_tol, iters):
+    """(normal forces, held friction, friction impulses) of one part of the force stage: its
+    matrices over [normals, t1, t2], e its end gaps, v0 / vt / dx the free slip at the start, at the
+    end and over the step; fric the normal row of each friction contact (see force_stage)."""
+    nn, mf = len(e), len(fric)
+    Knn = Kp[:nn, :nn]
+    lam_n = solver(Knn, e, lo, up)
+    lam_t = np.zeros(2 * mf)
+    imp_t = np.zeros(2 * mf)
+    K1t = K1[nn:, nn:]
+    stuck = _stick_solve(Kp, Ki, K1t, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_tol)
+    if stuck is not None:
+        return stuck
+    Kvt, Kvtn = Kv[nn:, nn:], Kv[nn:, :nn]
+    Kpt, Kptn, Kpnt = Kp[nn:, nn:], Kp[nn:, :nn], Kp[:nn, nn:]
+    Kitt, Kint = Ki[nn:, nn:], Ki[:nn, nn:]
+    last_change = np.inf
+    for it in range(iters):
+        budget = mu * np.maximum(lam_n[fric], 0.0)                          # [N]
+        # the step's friction as one held force against the slip at its end (the paper's rule) ...
+        total = _friction(friction_model, Kvt, vt + Kvtn @ lam_n, budget, solver, None)
+        # ... delivered as an impulse that stops the start slip of the sticking contacts and a
+        # held rest that keeps them in place; sliding contacts keep the held force
+        new_i, new_t = _split(total, budget, K1t, v0, h)
+        new_i = fr.no_gain(K1t, v0, new_i, 0.5)
+        new_t = fr.no_gain(Kpt, dx + Kptn @ lam_n + Kitt @ new_i, new_t, 1.0)
+        new_n = solver(Knn, e + Kpnt @ new_t + Kint @ new_i, lo, up)
+        change = (h * np.linalg.norm(new_t - lam_t) + np.linalg.norm(new_i - imp_t)
+                  + h * np.linalg.norm(new_n - lam_n))
+        scale = h * (np.linalg.norm(new_t) + np.linalg.norm(new_n)) + np.linalg.norm(new_i) + 1e-300
+        lam_t, imp_t, lam_n = new_t, new_i, new_n
+        # converged, or cycling between stick/slide sets (no progress): the last normal solve is
+        # exact for the friction it was given
+        if change <= 1e-4 * scale or (it > 1 and change >= last_change):
+            break
+        last_change = change
+    return lam_n, lam_t, imp_t
+
+
 def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows, friction_model: str,
                 solver, inertial: bool = False, iters: int = 12, gap_tol: float = np.inf, slop: float = 0.0):
     """Held contact and joint forces over the next h [s], and friction impulses at its start (see
@@ -255,9 +351,15 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
     nn = prob.n_normal
     rows = prob.rows
     free = advance(bodies, transitions, state, h, *ext, inertial=inertial)
-    lin = linearize(bodies, state, rows)
+    lin, K1 = _linear(bodies, state, prob)                                   # start velocity per start impulse
     tr = transitions(h)
-    Kp = response(bodies, lin, 0.5 * h * h, 0.5 * h * h, tr.hold[0])     # end position per held force
+    mf = len(prob.fric)
+    if mf:
+        # end position and velocity per held force, end position per start impulse
+        Kp, Kv, Ki = responses(bodies, lin, [(0.5 * h * h, 0.5 * h * h, tr.hold[0]), (h, h, tr.hold[1]),
+                                             (h, h, tr.col_v[0])])
+    else:
+        Kp = response(bodies, lin, 0.5 * h * h, 0.5 * h * h, tr.hold[0])
     rn = rows.take(np.arange(nn))
     m = prob.n_contacts
     # a penetration left by the last step that is shallower than `slop` is held, not pushed out
@@ -266,65 +368,46 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
     if m and slop > 0:
         target[:m] = np.clip(row_values(bodies, state, rn.take(np.arange(m))), -slop, 0.0)
     e = row_values(bodies, free, rn) - target
-    lo, up = rows.lower[:nn], rows.upper[:nn]
-    Knn = Kp[:nn, :nn]
-    lam_n = solver(Knn, e, lo, up)
-    mf = len(prob.fric)
-    lam_t = np.zeros(2 * mf)
-    imp_t = np.zeros(2 * mf)
+    lam = np.zeros(len(rows))                      # [normal forces, held friction]
+    imp = np.zeros(len(rows))                      # friction impulses at the start (tangent rows)
     if mf:
         rt = rows.take(np.arange(nn, len(rows)))
-        v0 = row_velocities(bodies, state, rt)                                 # slip at the start
-        vt = row_velocities(bodies, free, rt)                                  # ... and at the end
-        dx = row_values(bodies, free, rt) - row_values(bodies, state, rt)      # free slip over the step
-        Kv = response(bodies, lin, h, h, tr.hold[1])                           # end velocity per held force
-        Ki = response(bodies, lin, h, h, tr.col_v[0])                          # end position per start impulse
-        K1 = response(bodies, lin, 1.0, 1.0, 1.0)[nn:, nn:]                    # start velocity per start impulse
-        Kvt, Kvtn = Kv[nn:, nn:], Kv[nn:, :nn]
-        Kpt, Kptn, Kpnt = Kp[nn:, nn:], Kp[nn:, :nn], Kp[:nn, nn:]
-        Kitt, Kint = Ki[nn:, nn:], Ki[:nn, nn:]
-        fric, mu = prob.fric, prob.mu
-        stuck = _stick_solve(Kp, Ki, K1, e, dx, v0, lo, up, lam_n, fric, mu, h, solver,
-                             gap_tol if np.isfinite(gap_tol) else 1e-9)
-        if stuck is not None:
-            lam_n, lam_t, imp_t = stuck
-            iters = 0
-        last_change = np.inf
-        for it in range(iters):
-            budget = mu * np.maximum(lam_n[fric], 0.0)                          # [N]
-            # the step's friction as one held force against the slip at its end (the paper's rule) ...
-            total = _friction(friction_model, Kvt, vt + Kvtn @ lam_n, budget, solver, None)
-            # ... delivered as an impulse that stops the start slip of the sticking contacts and a
-            # held rest that keeps them in place; sliding contacts keep the held force
-            new_i, new_t = _split(total, budget, K1, v0, h)
-            new_i = fr.no_gain(K1, v0, new_i, 0.5)
-            new_t = fr.no_gain(Kpt, dx + Kptn @ lam_n + Kitt @ new_i, new_t, 1.0)
-            new_n = solver(Knn, e + Kpnt @ new_t + Kint @ new_i, lo, up)
-            change = (h * np.linalg.norm(new_t - lam_t) + np.linalg.norm(new_i - imp_t)
-                      + h * np.linalg.norm(new_n - lam_n))
-            scale = h * (np.linalg.norm(new_t) + np.linalg.norm(new_n)) + np.linalg.norm(new_i) + 1e-300
-            lam_t, imp_t, lam_n = new_t, new_i, new_n
-            # converged, or cycling between stick/slide sets (no progress): the last normal solve is
-            # exact for the friction it was given
-            if change <= 1e-4 * scale or (it > 1 and change >= last_change):
-                break
-            last_change = change
+        slip0 = np.concatenate([np.zeros(nn), row_velocities(bodies, state, rt)])   # at the start
+        slip1 = np.concatenate([np.zeros(nn), row_velocities(bodies, free, rt)])    # ... and at the end
+        moved = np.concatenate([np.zeros(nn), row_values(bodies, free, rt) - row_values(bodies, state, rt)])
+    gt = gap_tol if np.isfinite(gap_tol) else 1e-9
+    # the parts (bodies linked by contacts and joints) are independent problems
+    for i in range(len(prob.parts)):
+        sel, nc, fl, mu = prob.part(i)
+        k = len(nc)
+        P = np.ix_(sel, sel)
+        lo, up = rows.lower[nc], rows.upper[nc]
+        if not len(fl):
+            lam[nc] = solver(Kp[np.ix_(nc, nc)], e[nc], lo, up)
+            continue
+        ln, lt, it = _held(Kp[P], Kv[P], Ki[P], K1[P], e[nc], slip0[sel][k:], slip1[sel][k:],
+                           moved[sel][k:], lo, up, fl, mu, h, friction_model, solver, gt, iters)
+        lam[sel] = np.concatenate([ln, lt])
+        imp[sel[k:]] = it
     start = state
-    if mf and np.any(imp_t):
-        start = apply_impulse(bodies, state, lin, np.concatenate([np.zeros(nn), imp_t]))
+    if mf and np.any(imp):
+        start = apply_impulse(bodies, state, lin, imp)
     end = None                         # the end state of the final forces, when it is known
     if m and np.isfinite(gap_tol):
-        coupled = (Kpnt @ lam_t + Kint @ imp_t) if mf else np.zeros(nn)
+        Knn = Kp[:nn, :nn]
+        coupled = (Kp[:nn, nn:] @ lam[nn:] + Ki[:nn, nn:] @ imp[nn:]) if mf else np.zeros(nn)
         for _ in range(3):
-            gen = generalized(bodies, lin, np.concatenate([lam_n, lam_t]), n_modes)
+            gen = generalized(bodies, lin, lam, n_modes)
             end = advance(bodies, transitions, start, h, ext[0] + gen[0], ext[1] + gen[1], ext[2] + gen[2],
                           inertial=inertial)
-            miss = row_values(bodies, end, rn) - target - (e + Knn @ lam_n + coupled)
+            miss = row_values(bodies, end, rn) - target - (e + Knn @ lam[:nn] + coupled)
             if np.max(np.abs(miss[:m])) <= gap_tol or _ == 2:
                 break
             e = e + miss
-            lam_n = solver(Knn, e + coupled, lo, up)
-    lam = np.concatenate([lam_n, lam_t])
+            for i in range(len(prob.parts)):
+                nc = prob.parts[i][0]
+                if np.max(np.abs(miss[nc[nc < m]]), initial=0.0) > gap_tol:
+                    lam[nc] = solver(Knn[np.ix_(nc, nc)], (e + coupled)[nc], rows.lower[nc], rows.upper[nc])
     if nj:
         # Newton corrections of the joint forces for what the linear response misses (the rotation
         # over the step is not linear in the torque): the joint gap at the end goes to round-off

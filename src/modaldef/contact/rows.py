@@ -148,12 +148,22 @@ def linearize(bodies: BodySet, state: State, rows: Rows, R: np.ndarray | None = 
 
 def response(bodies: BodySet, lin: Linearization, c_t: float, c_r: float, c_m: np.ndarray | float) -> np.ndarray:
     """K (n_rows, n_rows): row response to unit multipliers (see the module docstring)."""
-    K = np.zeros((lin.n_rows, lin.n_rows))
+    return responses(bodies, lin, [(c_t, c_r, c_m)])[0]
+
+
+def responses(bodies: BodySet, lin: Linearization, coefs) -> list:
+    """[K (n_rows, n_rows)] for several (c_t, c_r, c_m): the rigid products of each body are made
+    once and shared."""
+    out = [np.zeros((lin.n_rows, lin.n_rows)) for _ in coefs]
     for b, (sel, _, Jt, Jr, Jm) in lin.entries.items():
-        gm = c_m[bodies.modes_of(b)] if isinstance(c_m, np.ndarray) else c_m
-        Kb = (c_t / bodies.mass[b]) * (Jt @ Jt.T) + c_r * (Jr @ lin.Iw[b] @ Jr.T) + (Jm * gm) @ Jm.T
-        K[np.ix_(sel, sel)] += Kb  # a body meets each row at most once
-    return K
+        Tt = Jt @ Jt.T / bodies.mass[b]
+        Tr = Jr @ lin.Iw[b] @ Jr.T
+        ix = np.ix_(sel, sel)
+        s = bodies.modes_of(b)
+        for K, (c_t, c_r, c_m) in zip(out, coefs):
+            gm = c_m[s] if isinstance(c_m, np.ndarray) else c_m
+            K[ix] += c_t * Tt + c_r * Tr + (Jm * gm) @ Jm.T   # a body meets each row at most once
+    return out
 
 
 def generalized(bodies: BodySet, lin: Linearization, lam: np.ndarray, n_modes: int):
