@@ -1,63 +1,96 @@
-"""Free-body scene speed: two bunny-class bodies (2,562-vertex blob embedded in a coarse lattice,
-35 modes) colliding with each other and the ground, constraint vs penalty contact, and 10 / 50
-bodies (how the cost grows).  Prints a Markdown table (steps per second of simulated dt = 1 ms).
+"""Free-body scene speed: bunny-class bodies (the 2,562-vertex `blob:0.6:4` embedded in an 8-cell
+lattice, 35 modes each) in three phases, for 2, 10 and 50 bodies, constraint vs penalty contact:
 
-    python benchmarks/bench_scene.py [--steps N] [--quick]
+- free fall: high above the ground, apart (no contacts);
+- collide: standing on the ground (friction 0.4), pairs 1 cm apart driven into each other at
+  2 m/s relative: impacts, body-body and ground contacts, sliding;
+- rest: standing on the ground at rest, after 0.3 s to settle (sustained resting contact).
+
+Each cell is the median over `--repeats` windows of `--steps` steps of dt = 1 ms (steps per second
+of wall time, one `Scene.step()` call per step), with the scene's `blas_threads` (default 1: BLAS
+limited to one thread around each step; `--threads 0`: numpy's default pools).  Prints a Markdown
+table and the load average.
+
+    python benchmarks/bench_scene.py [--bodies 2 10 50] [--steps N] [--repeats R] [--threads T]
 """
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
 
+SHAPE = dict(shape="blob:0.6:4", embed=True, lattice=8, modes=35, young=2e5, poisson=0.4, damping=[1e-4, 0.5],
+             friction=0.4)
+HALF = (0.30, 0.135, 0.149)        # the blob's half extents (x, y, below the centre of mass) [m]
 
-def _scene(n_bodies: int, contact: str, shape: str, modes: int, spacing: float):
+
+def _scene(n_bodies: int, contact: str, phase: str, threads: int = 1):
     from modaldef.scene import Scene
 
-    bodies = []
     side = int(np.ceil(np.sqrt(n_bodies)))
+    bodies = []
     for i in range(n_bodies):
         r, c = divmod(i, side)
-        # pairs approach each other along x
-        vx = 1.0 if i % 2 == 0 else -1.0
-        bodies.append(dict(shape=shape, embed=True, lattice=8, modes=modes, young=2e5, poisson=0.4,
-                           damping=[1e-4, 0.5], position=[c * spacing, r * spacing, 0.45 + 0.05 * (i % 3)],
-                           velocity=[vx, 0, 0], friction=0.4))
-    d = dict(dt=1e-3, duration=1.0, gravity=[0, 0, -9.81], contact=contact,
+        pair, member = divmod(c, 2)
+        if phase == "fall":
+            pos, vel = [1.0 * c, 0.5 * r, 5.0 + 0.05 * (i % 3)], [0, 0, 0]
+        else:
+            # pairs side by side along x, 1 cm apart; bottoms 0.1 mm above the ground
+            x = pair * 1.6 + member * (2 * HALF[0] + 0.01)
+            pos = [x, 0.5 * r, HALF[2] + 1e-4]
+            vel = [0, 0, 0] if phase == "rest" else [1.0 if member == 0 else -1.0, 0, 0]
+        bodies.append(dict(SHAPE, position=pos, velocity=vel))
+    d = dict(dt=1e-3, duration=1.0, gravity=[0, 0, -9.81], contact=contact, blas_threads=threads,
              ground=[dict(point=[0, 0, 0], normal=[0, 0, 1], friction=0.4)], body=bodies)
     return Scene.from_dict(d)
 
 
-def bench(n_bodies, contact, steps, shape="blob:0.6:4", modes=35, spacing=0.75):
-    sc = _scene(n_bodies, contact, shape, modes, spacing)
-    sc.step(20)
-    t0 = time.perf_counter()
-    contacts = 0
-    for _ in range(steps):
-        sc.step()
-        contacts = max(contacts, sc.contact_count)
-    dt = time.perf_counter() - t0
-    nv = sc.bodies.bodies[0].n_render
-    return steps / dt, nv, sc.bodies.bodies[0].n_modes, contacts
+def bench(n_bodies: int, contact: str, phase: str, steps: int, repeats: int, threads: int = 1):
+    """(median steps/s, max contacts seen) of one cell."""
+    sc = _scene(n_bodies, contact, phase, threads)
+    sc.step(300 if phase == "rest" else 5)
+    rates, contacts = [], 0
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            sc.step()
+            contacts = max(contacts, sc.contact_count)
+        rates.append(steps / (time.perf_counter() - t0))
+    return float(np.median(rates)), contacts
+
+
+def _rate(s: float) -> str:
+    return f"{s:.0f}" if s >= 10 else f"{s:.1f}"
 
 
 def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--steps", type=int, default=300)
-    p.add_argument("--quick", action="store_true", help="fewer steps, skip 50 bodies")
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--bodies", type=int, nargs="+", default=[2, 10, 50])
+    p.add_argument("--contact", nargs="+", default=["constraint", "penalty"])
+    p.add_argument("--phases", nargs="+", default=["fall", "collide", "rest"])
+    p.add_argument("--steps", type=int, default=0, help="steps per window (default 200 / bodies^0.5)")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--threads", type=int, default=1, help="BLAS threads of the steps (0: numpy's default)")
     a = p.parse_args(argv)
-    steps = 60 if a.quick else a.steps
+    load0 = os.getloadavg()
     rows = []
-    for n, contact in [(2, "constraint"), (2, "penalty"), (10, "constraint"), (10, "penalty"),
-                       (50, "constraint")][: 4 if a.quick else 5]:
-        sps, nv, k, c = bench(n, contact, steps if n < 50 else max(steps // 3, 20))
-        rows.append((n, contact, nv, k, c, sps))
-        print(f"{n} bodies {contact}: {sps:.0f} steps/s", flush=True)
-    print("\n| bodies | contact | render verts / body | modes / body | max contacts | steps/s |")
-    print("|---|---|---|---|---|---|")
-    for n, contact, nv, k, c, sps in rows:
-        print(f"| {n} | {contact} | {nv} | {k} | {c} | {sps:.0f} |")
+    for n in a.bodies:
+        steps = a.steps or max(20, int(200 / np.sqrt(n)))
+        for contact in a.contact:
+            cells = []
+            for phase in a.phases:
+                sps, c = bench(n, contact, phase, steps, a.repeats, a.threads)
+                cells.append((sps, c))
+                print(f"{n} bodies {contact} {phase}: {_rate(sps)} steps/s (max {c} contacts)", flush=True)
+            rows.append((n, contact, cells))
+    load1 = os.getloadavg()
+    print(f"\nBLAS threads: {a.threads or 'default'}; load average {load0[0]:.1f} before, {load1[0]:.1f} after")
+    print("\n| bodies | contact | " + " | ".join(f"{ph} steps/s (contacts)" for ph in a.phases) + " |")
+    print("|---|---|" + "---|" * len(a.phases))
+    for n, contact, cells in rows:
+        print(f"| {n} | {contact} | " + " | ".join(f"{_rate(s)} ({c})" for s, c in cells) + " |")
 
 
 if __name__ == "__main__":

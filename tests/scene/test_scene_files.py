@@ -42,6 +42,7 @@ def _write(tmp_path, text, name="s.toml"):
     (GOOD.replace("contact = \"constraint\"", "contact = \"magic\""), "'contact' must be one of"),
     (GOOD + "\n[[joint]]\nbodies = [3]\npoint = [0, 0, 0]\n", "'joint[0].bodies': body 3 does not exist"),
     (GOOD.replace("gravity = [0, 0, -9.81]", "gravity = [0, 0]"), "'gravity' must be a list of 3 numbers"),
+    (GOOD.replace("dt = 0.001", "dt = 0.001\nblas_threads = -1"), "'blas_threads' must be"),
 ])
 def test_bad_scenes_name_the_key(tmp_path, text, needle):
     with pytest.raises(OptionError) as exc:
@@ -102,3 +103,12 @@ def test_unknown_output_suffix(tmp_path):
         class A:
             scene, output, duration, fps, no_progress = str(_write(tmp_path, GOOD)), "x.gif", None, None, True
         run(A)
+
+
+def test_blas_threads_leave_the_result_alone(tmp_path):
+    # one BLAS thread (the default) or numpy's own pools: the same steps
+    a = Scene.from_toml(_write(tmp_path, GOOD))
+    b = Scene.from_toml(_write(tmp_path, GOOD.replace("dt = 0.001", "dt = 0.001\nblas_threads = 0"), "b.toml"))
+    a.step(30)
+    b.step(30)
+    assert np.allclose(a.positions, b.positions, rtol=0, atol=1e-12)

@@ -360,21 +360,20 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
                                              (h, h, tr.col_v[0])])
     else:
         Kp = response(bodies, lin, 0.5 * h * h, 0.5 * h * h, tr.hold[0])
-    rn = rows.take(np.arange(nn))
     m = prob.n_contacts
+    at0, at1 = row_values(bodies, state, rows), row_values(bodies, free, rows)   # all rows at once
     # a penetration left by the last step that is shallower than `slop` is held, not pushed out
     # (pushing it out lifts the body: energy from nothing at rest); deeper ones go back to -slop
     target = np.zeros(nn)
     if m and slop > 0:
-        target[:m] = np.clip(row_values(bodies, state, rn.take(np.arange(m))), -slop, 0.0)
-    e = row_values(bodies, free, rn) - target
+        target[:m] = np.clip(at0[:m], -slop, 0.0)
+    e = at1[:nn] - target
     lam = np.zeros(len(rows))                      # [normal forces, held friction]
     imp = np.zeros(len(rows))                      # friction impulses at the start (tangent rows)
     if mf:
-        rt = rows.take(np.arange(nn, len(rows)))
-        slip0 = np.concatenate([np.zeros(nn), row_velocities(bodies, state, rt)])   # at the start
-        slip1 = np.concatenate([np.zeros(nn), row_velocities(bodies, free, rt)])    # ... and at the end
-        moved = np.concatenate([np.zeros(nn), row_values(bodies, free, rt) - row_values(bodies, state, rt)])
+        slip0 = row_velocities(bodies, state, rows)                          # at the start
+        slip1 = row_velocities(bodies, free, rows)                           # ... and at the end
+        moved = at1 - at0                                                    # over the step
     gt = gap_tol if np.isfinite(gap_tol) else 1e-9
     # the parts (bodies linked by contacts and joints) are independent problems
     for i in range(len(prob.parts)):
@@ -400,7 +399,7 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
             gen = generalized(bodies, lin, lam, n_modes)
             end = advance(bodies, transitions, start, h, ext[0] + gen[0], ext[1] + gen[1], ext[2] + gen[2],
                           inertial=inertial)
-            miss = row_values(bodies, end, rn) - target - (e + Knn @ lam[:nn] + coupled)
+            miss = row_values(bodies, end, rows)[:nn] - target - (e + Knn @ lam[:nn] + coupled)
             if np.max(np.abs(miss[:m])) <= gap_tol or _ == 2:
                 break
             e = e + miss

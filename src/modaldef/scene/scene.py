@@ -24,6 +24,16 @@ from .step import World, step
 from .toml import check_scene, read_scene
 
 _MODEL_CACHE: dict = {}
+_BLAS: list = []
+
+
+def _blas_controller():
+    """threadpoolctl's controller, made once (finding the loaded BLAS libraries is the slow part)."""
+    if not _BLAS:
+        from threadpoolctl import ThreadpoolController
+
+        _BLAS.append(ThreadpoolController())
+    return _BLAS[0]
 
 
 def _model_for(b: dict):
@@ -141,13 +151,27 @@ class Scene:
                           f"(by {-c.gap[i]:.4g} m); move them apart")
 
     # ---- stepping ----------------------------------------------------------------------
+    def _blas(self):
+        """The BLAS thread limit of the scene's steps (`blas_threads`, 0: leave the pools alone): a
+        step's matrices are small, and on a loaded machine two BLAS threads fight over them."""
+        n = self.spec.get("blas_threads", 1)
+        if not n:
+            import contextlib
+
+            return contextlib.nullcontext()
+        return _blas_controller().limit(limits=n, user_api="blas")
+
     def step(self, n: int = 1):
         """Advance n steps of dt; returns the last StepInfo."""
-        for _ in range(n):
-            self.state, self._geom, self._raw, self.info = step(self.world, self.state, self._geom, self._raw,
-                                                                self._loads)
-            self.n_steps += 1
+        with self._blas():
+            self._advance(n)
         return self.info
+
+    def _advance(self, n: int):
+        for _ in range(n):
+            self.state, self._geom, self._raw, self.info = step(self.world, self.state, self._geom,
+                                                                self._raw, self._loads)
+            self.n_steps += 1
 
     def apply_force(self, body: int, force, point=None):
         """Hold a world force [N] at a world point (default the centre of mass) on `body` from now on
@@ -264,14 +288,15 @@ class Scene:
             from tqdm import tqdm
 
             bar = tqdm(total=n_steps, desc="simulate", unit="step", file=sys.stderr, disable=None)
-        for k in range(1, n_steps + 1):
-            self.step()
-            if bar is not None:
-                bar.update(1)
-            if k % every == 0 or k == n_steps:
-                frames.append(self.frame())
-                if callback is not None:
-                    callback(self)
+        with self._blas():
+            for k in range(1, n_steps + 1):
+                self._advance(1)
+                if bar is not None:
+                    bar.update(1)
+                if k % every == 0 or k == n_steps:
+                    frames.append(self.frame())
+                    if callback is not None:
+                        callback(self)
         if bar is not None:
             bar.close()
         out = {"time": np.array([f["time"] for f in frames]), "body_masses": self.masses,

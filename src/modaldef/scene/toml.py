@@ -20,7 +20,7 @@ TOP = {
     "dt": 0.001, "duration": 2.0, "fps": 60.0, "gravity": [0.0, 0.0, -9.81], "contact": "constraint",
     "friction_model": "clamped", "margin": None, "penetration_tolerance": None, "cluster_radius": None,
     "penalty_stiffness": 1e5, "penalty_damping": None, "inertial_loads": False, "max_substeps": 16,
-    "solver": "daqp", "title": "",
+    "solver": "daqp", "title": "", "blas_threads": 1,
 }
 TABLES = {"ground", "body", "joint", "camera", "video"}
 GROUND = {"point": [0.0, 0.0, 0.0], "normal": [0.0, 0.0, 1.0], "friction": 0.5}
@@ -141,6 +141,7 @@ def check_scene(raw: dict, base_dir=".", where=None) -> dict:
         s[k] = _num(s[k], W(k), 0, allow_none=True)
     s["penalty_stiffness"] = _num(s["penalty_stiffness"], W("penalty_stiffness"), 0, lo_open=True)
     s["max_substeps"] = int(_num(s["max_substeps"], W("max_substeps"), 1, integer=True))
+    s["blas_threads"] = int(_num(s["blas_threads"], W("blas_threads"), 0, integer=True))
     if not isinstance(s["inertial_loads"], bool):
         raise OptionError(f"{W('inertial_loads')} must be true or false")
     if s["solver"] not in ("daqp",):
