@@ -162,7 +162,6 @@ def velocity_stage(bodies, state, contacts, joint_rows, friction_model: str, sol
     if nj == 0 and not np.any(v[:m] < -approach_tol):
         return state, None
     lin, K = _linear(bodies, state, prob)
-    nn = prob.n_normal
     lam = np.zeros(len(prob.rows))
     for i in range(len(prob.parts)):
         sel, nc, fl, mu = prob.part(i)

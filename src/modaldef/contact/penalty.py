@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .rows import _cross, contact_rows, generalized, linearize, response_times, row_velocities, tangent_basis
+from .rows import contact_rows, generalized, linearize, response_times, row_velocities, tangent_basis
 
 
 def penalty_forces(bodies, transitions, state, contacts, h: float, stiffness: float, damping: float):
