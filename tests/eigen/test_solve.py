@@ -249,3 +249,17 @@ def test_lumped_mass():
     res = solve_modes(K, M, 10)
     np.testing.assert_allclose(res.eigenvalues, lam_ref[:10], rtol=1e-9)
     assert np.abs(res.vectors.T @ (M @ res.vectors) - np.eye(10)).max() < 1e-10
+
+
+def test_orderings_agree_and_unknown_ordering_is_refused():
+    from modaldef.eigen.solve import factorize
+
+    K, M, _, _ = _problem(*BAR, True)
+    A = K + 10.0 * M
+    B = np.random.default_rng(0).standard_normal((K.shape[0], 3))
+    X = {o: factorize(A, "cholmod", ordering=o)[0](B) for o in ("nesdis", "amd", "default")}
+    for o, x in X.items():
+        assert np.abs(A @ x - B).max() <= 1e-10 * np.abs(B).max(), o
+        np.testing.assert_allclose(x, X["default"], rtol=1e-9, atol=1e-12 * np.abs(x).max())
+    with pytest.raises(OptionError, match="unknown ordering 'fastest'"):
+        factorize(A, ordering="fastest")

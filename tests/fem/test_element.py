@@ -115,3 +115,31 @@ def test_patch_test_constant_strain_is_exact():
     lam, mu = lame(np.array(E), np.array(nu))
     energy_density = 0.5 * (lam * np.trace(eps) ** 2 + 2 * mu * np.sum(eps * eps))
     assert 0.5 * u @ (K @ u) == pytest.approx(energy_density * 1.0, rel=1e-11)
+
+
+def test_pair_pattern_matches_unique_reference():
+    # A mapped ball with its nodes numbered at random (rows in no particular order), against the
+    # plain np.unique construction.
+    from modaldef.fem.assemble import pair_pattern
+    from modaldef.mesh.shapes import ball
+    from modaldef.mesh.types import TetMesh
+
+    b = ball(0.5, 3)
+    perm = np.random.default_rng(1).permutation(b.n_nodes)
+    inv = np.argsort(perm)
+    m = TetMesh(b.nodes[perm], inv[b.tets])
+    pat = pair_pattern(m.tets, m.n_nodes)
+    rows = np.repeat(m.tets, 4, axis=1).ravel()
+    cols = np.tile(m.tets, (1, 4)).ravel()
+    uniq, slot = np.unique(rows.astype(np.int64) * m.n_nodes + cols, return_inverse=True)
+    np.testing.assert_array_equal(pat.slot, slot.ravel())
+    np.testing.assert_array_equal(pat.indices, uniq % m.n_nodes)
+    np.testing.assert_array_equal(np.diff(pat.indptr), np.bincount(uniq // m.n_nodes, minlength=m.n_nodes))
+    # and K assembled through it equals the dense slow loop on this mesh too
+    n = 3 * m.n_nodes
+    K_ref = np.zeros((n, n))
+    for tet in m.tets:
+        dofs = (3 * tet[:, None] + np.arange(3)).ravel()
+        K_ref[np.ix_(dofs, dofs)] += reference_ke(m.nodes[tet], 1e6, 0.3)
+    K = assemble_stiffness(m.nodes, m.tets, 1e6, 0.3, pat).toarray()
+    np.testing.assert_allclose(K, K_ref, rtol=1e-10, atol=1e-10 * abs(K_ref).max())

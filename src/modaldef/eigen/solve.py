@@ -42,6 +42,14 @@ SIGMA_FAR = 10.0
 SIGMA_FRACTION = 0.1
 MAX_REFACTOR = 2
 
+# Fill-reducing ordering of the sparse Cholesky.  CHOLMOD's own nested dissection (METIS bisection,
+# constrained minimum degree on the leaves) measured on the 200k-tet box (104,544 DOFs): nnz(L)
+# 88.4 M, factor 3.95 s, 8-column back-solve 0.164 s; its default (AMD, then METIS when the fill is
+# large) 87.1 M, 4.14 s, 0.208 s; AMD alone 153 M, 9.8 s, 0.276 s.  The back-solves dominate the
+# Lanczos time, so nested dissection is the default.
+ORDERING = "nesdis"
+ORDERINGS = ("nesdis", "metis", "amd", "colamd", "natural", "default", "best")
+
 
 @dataclass
 class EigenResult:
@@ -68,20 +76,23 @@ def _superlu(A: sp.csc_matrix):
     return lu.solve
 
 
-def factorize(A: sp.spmatrix, backend: str = "auto"):
+def factorize(A: sp.spmatrix, backend: str = "auto", ordering: str = ORDERING):
     """Return (solve, backend_name): solve(B) = A^-1 B for SPD A (n, n), B (n,) or (n, b).
 
     backend: 'cholmod' (supernodal, scikit-sparse), 'superlu' (scipy, slower) or 'auto'
-    (CHOLMOD if installed, else SuperLU with a warning).  Raises OptionError if A is not
-    positive definite.
+    (CHOLMOD if installed, else SuperLU with a warning).  ordering: CHOLMOD's fill-reducing
+    ordering ('nesdis', 'metis', 'amd', 'default', ...; CHOLMOD's default is used if the
+    library was built without METIS).  Raises OptionError if A is not positive definite.
     """
     A = sp.csc_matrix(A, dtype=np.float64)
     if backend not in ("auto", "cholmod", "superlu"):
         raise OptionError(f"unknown factorization backend {backend!r}; use 'auto', 'cholmod' or 'superlu'")
+    if ordering not in ORDERINGS:
+        raise OptionError(f"unknown ordering {ordering!r}; use one of {', '.join(ORDERINGS)}")
     cholesky = None
     if backend in ("auto", "cholmod"):
         try:
-            from sksparse.cholmod import CholmodNotPositiveDefiniteError, cholesky
+            from sksparse.cholmod import CholmodError, CholmodNotPositiveDefiniteError, cholesky
         except ImportError:
             if backend == "cholmod":
                 raise OptionError("backend 'cholmod' needs scikit-sparse: pip install 'scikit-sparse<0.5' "
@@ -93,7 +104,15 @@ def factorize(A: sp.spmatrix, backend: str = "auto"):
         if cholesky is None:
             return _superlu(A), "superlu"
         try:
-            f = cholesky(A, mode="supernodal")
+            try:
+                f = cholesky(A, mode="supernodal", ordering_method=ordering)
+            except CholmodNotPositiveDefiniteError:
+                raise
+            except CholmodError:
+                if ordering == "default":
+                    raise
+                # CHOLMOD built without METIS (no nested dissection): its default ordering.
+                f = cholesky(A, mode="supernodal")
         except CholmodNotPositiveDefiniteError:
             raise _NotPositiveDefinite from None
         return f, "cholmod"

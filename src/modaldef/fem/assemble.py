@@ -29,12 +29,16 @@ def pair_pattern(tets: np.ndarray, n_nodes: int) -> PairPattern:
     """Unique node pairs of the mesh, as a BSR pattern with 3x3 blocks."""
     rows = np.repeat(tets, 4, axis=1).ravel()   # (n_tets*16,) a
     cols = np.tile(tets, (1, 4)).ravel()        # (n_tets*16,) b
-    key = rows.astype(np.int64) * n_nodes + cols
-    uniq, slot = np.unique(key, return_inverse=True)
-    urow = uniq // n_nodes
-    indptr = np.zeros(n_nodes + 1, dtype=np.int64)
-    np.cumsum(np.bincount(urow, minlength=n_nodes), out=indptr[1:])
-    return PairPattern(n_nodes, slot.ravel(), indptr, (uniq % n_nodes).astype(np.int64))
+    # The pattern from scipy's COO -> CSR (a counting sort by row, duplicates summed in C++),
+    # then each pair's slot by binary search in the sorted pair keys: ~3x faster than
+    # np.unique(return_inverse=True) over the n_tets*16 keys (0.12 s vs 0.34 s at 200k tets).
+    A = sp.csr_matrix((np.ones(len(rows), np.int32), (rows, cols)), shape=(n_nodes, n_nodes))
+    A.sort_indices()
+    indptr = A.indptr.astype(np.int64)
+    indices = A.indices.astype(np.int64)
+    key_u = np.repeat(np.arange(n_nodes, dtype=np.int64), np.diff(indptr)) * n_nodes + indices
+    slot = np.searchsorted(key_u, rows.astype(np.int64) * n_nodes + cols)
+    return PairPattern(n_nodes, slot, indptr, indices)
 
 
 def _blocks_to_csr(pat: PairPattern, blocks: np.ndarray) -> sp.csr_matrix:
@@ -56,9 +60,10 @@ def assemble_stiffness(nodes: np.ndarray, tets: np.ndarray, young: np.ndarray, p
     vol, G = shape_gradients(nodes, tets)
     young = np.broadcast_to(np.asarray(young, float), vol.shape)
     poisson = np.broadcast_to(np.asarray(poisson, float), vol.shape)
-    # Process in chunks to bound the (chunk, 4, 4, 3, 3) temporaries.
+    # Process in chunks that keep the (chunk, 4, 4, 3, 3) temporaries in cache (measured: 8k
+    # tets a chunk ~25 % faster than 50k).
     blocks = np.empty((len(tets), 4, 4, 3, 3))
-    step = 50_000
+    step = 8192
     for s in range(0, len(tets), step):
         e = slice(s, s + step)
         blocks[e] = element_stiffness(vol[e], G[e], young[e], poisson[e])
@@ -77,9 +82,14 @@ def assemble_mass(nodes: np.ndarray, tets: np.ndarray, density: np.ndarray, rule
         diag = np.bincount(tets.ravel(), weights=np.repeat(rv / 4.0, 4), minlength=len(nodes))
         return sp.diags(np.repeat(diag, 3)).tocsr()
     pat = pattern or pair_pattern(tets, len(nodes))
-    coef = rv[:, None, None] * w[None]  # (n_tets, 4, 4)
-    blocks = coef[..., None, None] * np.eye(3)
-    return _blocks_to_csr(pat, blocks)
+    coef = (rv[:, None, None] * w[None]).ravel()  # (n_tets*16,): every block is coef * I3
+    n_pairs = len(pat.indices)
+    data = np.zeros((n_pairs, 3, 3))
+    d = np.bincount(pat.slot, weights=coef, minlength=n_pairs)
+    for i in range(3):
+        data[:, i, i] = d
+    n = 3 * pat.n_nodes
+    return sp.bsr_matrix((data, pat.indices, pat.indptr), shape=(n, n)).tocsr()
 
 
 def reduce_dofs(A: sp.spmatrix, free_dofs: np.ndarray) -> sp.csr_matrix:

@@ -49,13 +49,15 @@ def element_stiffness(vol: np.ndarray, G: np.ndarray, young: np.ndarray, poisson
     Isotropic: Ke[a,b,i,j] = V (lam G_ai G_bj + mu G_aj G_bi + mu (G_a . G_b) delta_ij).
     """
     lam, mu = lame(np.asarray(young, float), np.asarray(poisson, float))
-    lv = (lam * vol)[:, None, None, None, None]
-    mv = (mu * vol)[:, None, None, None, None]
-    Ke = lv * np.einsum("tai,tbj->tabij", G, G)
-    Ke += mv * np.einsum("taj,tbi->tabij", G, G)
-    dots = np.einsum("tak,tbk->tab", G, G)
-    Ke += (mu * vol)[:, None, None, None, None] * dots[..., None, None] * np.eye(3)
-    del mv
+    lG = G * (lam * vol)[:, None, None]
+    mG = G * (mu * vol)[:, None, None]
+    # Broadcast products into one preallocated array: faster than einsum here.
+    Ke = np.empty((len(vol), 4, 4, 3, 3))
+    np.multiply(lG[:, :, None, :, None], G[:, None, :, None, :], out=Ke)   # lam V G_ai G_bj
+    Ke += G[:, :, None, None, :] * mG[:, None, :, :, None]                 # mu V G_aj G_bi
+    d = np.einsum("tak,tbk->tab", mG, G)                                   # mu V G_a . G_b
+    idx = np.arange(3)
+    Ke[:, :, :, idx, idx] += d[..., None]
     return Ke
 
 
