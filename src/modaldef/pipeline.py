@@ -120,6 +120,20 @@ def _check_options(o: dict) -> None:
         raise OptionError(f"--tet-size must be > 0, got {o['tet_size']}")
 
 
+def _carry_tet_data(src: TetMesh, lat: TetMesh) -> TetMesh:
+    """The lattice `lat` with the region tags and file materials of the tet mesh `src` it embeds:
+    each lattice tet takes those of the input tet that holds its centroid (the nearest one for
+    lattice tets that stick out of the object)."""
+    import dataclasses
+
+    if src.tet_regions is None and not src.tet_materials:
+        return lat
+    hit, _ = locate_points(src.nodes, src.tets, lat.nodes[lat.tets].mean(axis=1))
+    regions = None if src.tet_regions is None else np.asarray(src.tet_regions)[hit]
+    mats = None if not src.tet_materials else {k: np.asarray(v)[hit] for k, v in src.tet_materials.items()}
+    return dataclasses.replace(lat, tet_regions=regions, tet_materials=mats)
+
+
 def precompute(source, *, young: float = DEFAULTS["young"], poisson: float = DEFAULTS["poisson"],
                density: float = DEFAULTS["density"], materials: str | os.PathLike | dict | None = None,
                fix_box=(), fix_nodes: str | os.PathLike | np.ndarray | None = None,
@@ -182,7 +196,7 @@ def precompute(source, *, young: float = DEFAULTS["young"], poisson: float = DEF
                 remap = np.full(vol.n_nodes, -1, np.int64)
                 remap[used] = np.arange(len(used))
                 surface = SurfaceMesh(vol.nodes[used], remap[faces], source=vol.source)
-                vol = lattice_mesh(surface, lattice or DEFAULTS["lattice"])
+                vol = _carry_tet_data(vol, lattice_mesh(surface, lattice or DEFAULTS["lattice"]))
                 node_map = None
         nodes, tets = vol.nodes, vol.tets
 

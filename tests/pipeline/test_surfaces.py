@@ -57,3 +57,27 @@ def test_closed_surface_is_tetrahedralized_and_its_vertices_embedded():
     np.testing.assert_array_equal(m.render_vertices, surf.vertices)
     # the user's vertices lie on or within a hair of fTetWild's re-meshed boundary
     assert m.render_bary.min() > -0.05
+
+
+def test_tet_input_embedded_keeps_region_tags_and_file_materials():
+    # A tet mesh with two tagged halves and per-tet materials (as a .veg or tagged .msh gives):
+    # embedded in a lattice, every lattice tet takes the tag and material of the input tet at its
+    # centroid, so materials by tag still apply.
+    from modaldef.mesh.shapes import box
+    from modaldef.mesh.types import TetMesh
+
+    b = box(1.0, 0.5, 0.5, 4, 2, 2)
+    left = b.nodes[b.tets].mean(axis=1)[:, 0] < 0.5
+    mats = {"young": np.where(left, 2e5, 8e5), "poisson": np.full(b.n_tets, 0.3),
+            "density": np.where(left, 500.0, 1500.0)}
+    mesh = TetMesh(b.nodes, b.tets, tet_regions=np.where(left, 1, 2).astype(np.int64), tet_materials=mats)
+    m = modaldef.precompute(mesh, embed=True, lattice=8, modes=4)
+    x = m.rest_positions[m.tets].mean(axis=1)[:, 0]
+    inside = (x > 0.02) & (x < 0.98) & (np.abs(x - 0.5) > 0.08)
+    np.testing.assert_array_equal(m.tet_regions[inside], np.where(x[inside] < 0.5, 1, 2))
+    np.testing.assert_array_equal(m.tet_young[inside], np.where(x[inside] < 0.5, 2e5, 8e5))
+    np.testing.assert_array_equal(m.tet_density[inside], np.where(x[inside] < 0.5, 500.0, 1500.0))
+    # a materials file by tag overrides region 2 only
+    m2 = modaldef.precompute(mesh, embed=True, lattice=8, modes=4,
+                             materials={"region": [{"tag": 2, "young": 3e6}]})
+    np.testing.assert_array_equal(m2.tet_young[inside], np.where(x[inside] < 0.5, 2e5, 3e6))
