@@ -309,6 +309,82 @@ class Scene:
         out["ground_normals"] = np.array([g.normal for g in self.collision.grounds]).reshape(-1, 3)
         return out
 
+    # ---- interactive tools: named held loads, stepping with a hook, gravity --------------
+    def hold_force(self, key, body: int, force, point=None, torque=None, vertices=None, weights=None) -> None:
+        """Hold a world force [N] at a world point (default the centre of mass), plus an optional
+        world torque [N m], on `body` under the name `key`, replacing whatever `key` held before;
+        loads of other keys and of apply_force() are kept.  The force's modal load is taken at the
+        render vertices `vertices` (ids) with `weights` (e.g. a face and its barycentric weights),
+        by default at the render vertex nearest `point`.  release_force(key) removes it."""
+        body = int(body)
+        if not 0 <= body < self.n_bodies:
+            raise IndexError(f"body {body} is not in the scene ({self.n_bodies} bodies)")
+        self.release_force(key)
+        f = np.asarray(force, float).reshape(3)
+        t = np.zeros(3) if torque is None else np.asarray(torque, float).reshape(3)
+        g = np.zeros(self.bodies.bodies[body].n_modes)
+        if point is not None:
+            p = np.asarray(point, float).reshape(3)
+            R = quat.to_matrix(self.state.orientation[body])
+            t = t + np.cross(p - self.state.position[body], f)
+            basis = self.bodies.bodies[body].point_basis
+            if vertices is None:
+                vertices = [int(np.argmin(np.linalg.norm(self._geom.verts[body] - p, axis=1)))]
+                weights = [1.0]
+            w = np.ones(len(vertices)) if weights is None else np.asarray(weights, float)
+            g = np.einsum("k,kij->ij", w, basis[np.asarray(vertices, np.int64)]).T @ (R.T @ f)
+        held = self.__dict__.setdefault("_held", {})
+        held[key] = (body, f, t, g)
+        self._add_held(body, f, t, g, 1.0)
+
+    def release_force(self, key) -> bool:
+        """Remove the load held under `key` by hold_force(); False when there is none."""
+        held = self.__dict__.get("_held", {})
+        if key not in held:
+            return False
+        self._add_held(*held.pop(key), -1.0)
+        return True
+
+    @property
+    def held_forces(self) -> dict:
+        """{key: (body, world force (3,), world torque about the centre of mass (3,))} of hold_force()."""
+        return {k: (b, f.copy(), t.copy()) for k, (b, f, t, _) in self.__dict__.get("_held", {}).items()}
+
+    def _add_held(self, body, f, t, g, sign):
+        B = self.bodies.n_bodies
+        F, tau, gg = self._loads if self._loads is not None else (np.zeros((B, 3)), np.zeros((B, 3)),
+                                                                  np.zeros(self.state.modal.shape[1]))
+        F, tau, gg = F.copy(), tau.copy(), gg.copy()
+        F[body] += sign * f
+        tau[body] += sign * t
+        gg[self.bodies.modes_of(body)] += sign * g
+        self._loads = (F, tau, gg)
+
+    def step_with(self, n: int, before=None):
+        """Advance n steps of dt like step(n), calling before(self, k) ahead of step k = 0 .. n-1 (to
+        update held forces between steps) with the BLAS pools limited once for all n; returns the
+        last StepInfo."""
+        with self._blas():
+            for k in range(int(n)):
+                if before is not None:
+                    before(self, k)
+                self._advance(1)
+        return self.info
+
+    @property
+    def gravity(self) -> np.ndarray:
+        """(3,) the gravity acceleration in use [m/s^2]."""
+        return np.array(self.world.gravity, float)
+
+    def set_gravity(self, gravity) -> None:
+        """Change the gravity acceleration [m/s^2] (3,) from the next step on."""
+        import dataclasses
+
+        g = np.asarray(gravity, float).reshape(3)
+        if not np.all(np.isfinite(g)):
+            raise OptionError(f"gravity must be finite, got {g.tolist()}")
+        self.world = dataclasses.replace(self.world, gravity=g)
+
 
 def _without_modes(m):
     """A copy of model m with no elastic modes (a rigid body)."""

@@ -1,0 +1,528 @@
+"""SceneController: a free-body scene run live, and everything the scene viewer does, without a browser.
+
+The viser glue (:mod:`modaldef.viewer.scene_server`) only turns events into calls of this object's
+methods, so tests drive grab, drag, throw, poke, pause, step, reset and the real-time clock by
+calling them directly.  One lock makes it safe to call from viser's callback threads, the
+simulation thread and the frame thread; the simulation takes it one short chunk of steps at a
+time, so a frame or a click never waits long.
+
+Grab: the picked surface point (a face and barycentric weights of the body's render surface: the
+same material point however the body moves and deforms) is pulled towards the pointer's point on
+a plane facing the camera through the grab point by a spring-damper force held on the body
+(Scene.hold_force), updated before every step.  Its stiffness is the body's mass times
+(2 pi grab_hz)^2, so light and heavy bodies follow alike; it is capped at the body's weight times
+MAX_ACCEL / g.  A release removes the force: the body keeps the velocity it has (a throw).
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import OptionError
+from ..rigid import quaternion as quat
+from .picking import SurfacePoint, nearest_surface_point, ray_triangles, vertex_faces
+
+GRAB_HZ = 3.0          # [Hz] natural frequency of a grabbed body on the grab spring
+GRAB_ZETA = 0.7        # damping ratio of the grab spring (on the point's velocity relative to the target's)
+GRAB_SPIN = 0.25       # angular damping while grabbed, x (2 pi grab_hz) [1/s]: a dangling body stops spinning
+MAX_ACCEL = 50.0       # [m/s^2] the grab force is capped at mass x this
+POKE_SPEED = 0.5       # [m/s] a poke of strength 1 is an impulse of mass x this along the view ray
+DRAG_TAU = 0.02        # [s] pointer events come at ~20 Hz: the spring's target glides between them
+CHUNK_WALL = 0.008     # [s] the simulation holds the lock at most about this long at a time
+
+
+@dataclass
+class Hit:
+    """A picked point: body, render face, barycentric weights (3,), world position (3,), ray parameter."""
+
+    body: int
+    face: int
+    bary: np.ndarray
+    position: np.ndarray
+    t: float = 0.0
+
+
+@dataclass
+class Grab:
+    """One client's grab of a body.
+
+    body, point (face + barycentric weights on the body's render surface), local (3,): the grabbed
+    point in the body frame at the grab (relative to the centre of mass); plane: (point, unit normal)
+    the pointer moves on; offset: grabbed point minus the pointer at the start; target: where the
+    pointer asks the point to be; applied / applied_vel: the target the spring pulls to, gliding
+    towards `target` over DRAG_TAU, and its velocity; force: the last force held [N]."""
+
+    body: int
+    point: SurfacePoint
+    local: np.ndarray
+    plane_point: np.ndarray
+    plane_normal: np.ndarray
+    offset: np.ndarray
+    target: np.ndarray
+    applied: np.ndarray
+    applied_vel: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    force: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+
+@dataclass
+class SceneFrame:
+    """What one drawn frame needs."""
+
+    vertices: list[np.ndarray]               # per body (n_render_b, 3) float32 world positions
+    grabs: list[tuple[np.ndarray, np.ndarray]]  # (grabbed point, spring target) per grab
+    sim_time: float
+    serial: int                              # increases whenever the drawn state changed
+    generation: int                          # increases on every reset (a new scene)
+
+
+@dataclass
+class Stats:
+    """Live figures of the last window of about half a second."""
+
+    steps_per_s: float = 0.0
+    real_time_factor: float = 0.0            # simulated seconds per wall second
+    frames_per_s: float = 0.0
+    frame_ms: float = 0.0
+    _win_t: float = field(default_factory=time.perf_counter)
+    _win_steps: int = 0
+    _win_sim: float = 0.0
+    _win_frames: int = 0
+
+
+class SceneController:
+    """Interaction logic over a live :class:`modaldef.Scene`.
+
+    build: a callable returning a fresh Scene (it is called again by reset()); source: the scene
+    file's name, for messages; max_lag [s]: the most wall time caught up in one advance() (beyond
+    it the simulation runs slower than real time instead of piling up lag).
+    """
+
+    def __init__(self, build, source: str = "scene", max_lag: float = 0.05):
+        if not callable(build):
+            raise TypeError("build must be a callable returning a Scene")
+        self._build = build
+        self.source = source
+        self.max_lag = float(max_lag)
+        self.lock = threading.RLock()
+        self.paused = False
+        self.time_scale = 1.0
+        self.grab_hz = GRAB_HZ
+        self.poke_strength = 1.0
+        self.grabs: dict[int, Grab] = {}
+        self._kicks: list[tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+        self._serial = 0
+        self.generation = -1
+        self.stats = Stats()
+        self.events: list[str] = []
+        self.last_error: str | None = None
+        self.gravity_on = True
+        self._install(build())
+
+    @classmethod
+    def from_toml(cls, path, dt: float | None = None, **kw) -> "SceneController":
+        """A controller over the scene file `path`; `dt` [s] overrides the file's step.  reset()
+        reads the file again (edits show up)."""
+        from ..scene import Scene
+        from ..scene.toml import read_scene
+
+        if dt is not None and not (dt > 0 and math.isfinite(dt)):
+            raise OptionError(f"--dt must be a positive number of seconds, got {dt}")
+        path = Path(path)
+
+        def build():
+            spec = read_scene(path)
+            if dt is not None:
+                spec["dt"] = float(dt)
+            return Scene(spec)
+
+        return cls(build, source=path.name, **kw)
+
+    def _install(self, scene) -> None:
+        """Make `scene` the running scene (a new start)."""
+        self.scene = scene
+        self.dt = float(scene.world.dt)
+        self._gravity = scene.gravity
+        self._faces = [np.asarray(scene.faces(b), np.int64) for b in range(scene.n_bodies)]
+        self._vert_faces = [vertex_faces(f, len(scene.vertices(b))) for b, f in enumerate(self._faces)]
+        self.masses = scene.masses
+        self.initial_positions = scene.positions
+        v = np.concatenate([scene.vertices(b) for b in range(scene.n_bodies)])
+        lo, hi = v.min(0), v.max(0)
+        self.center = 0.5 * (lo + hi)
+        self.size = float(np.linalg.norm(hi - lo)) or 1.0
+        self.grabs.clear()
+        self._kicks.clear()
+        self._debt = 0.0
+        self._restart_stats()
+        self.generation += 1
+        self._changed()
+
+    # ---- helpers -----------------------------------------------------------------------
+    def _changed(self) -> None:
+        self._serial += 1
+
+    def _log(self, msg: str) -> None:
+        self.events = (self.events + [msg])[-8:]
+
+    @property
+    def n_bodies(self) -> int:
+        return self.scene.n_bodies
+
+    @property
+    def sim_time(self) -> float:
+        return self.scene.time
+
+    @property
+    def steps(self) -> int:
+        return self.scene.n_steps
+
+    @property
+    def gravity_available(self) -> bool:
+        """Gravity can be switched off and on when the scene has some."""
+        return bool(np.any(self._gravity != 0))
+
+    def vertices(self, b: int) -> np.ndarray:
+        """(n_render_b, 3) float64 world positions of body b's deformed surface now."""
+        return self.scene.vertices(b)
+
+    def point_position(self, body: int, point: SurfacePoint) -> np.ndarray:
+        """(3,) world position of a surface point of `body` now."""
+        return point.position(self.scene.vertices(body), self._faces[body])
+
+    def point_velocity(self, body: int, position) -> np.ndarray:
+        """(3,) world velocity of the body's rigid frame at world `position` (3,)."""
+        s = self.scene
+        w = s.angular_velocities[body]
+        return s.state.velocity[body] + np.cross(w, np.asarray(position, float) - s.state.position[body])
+
+    # ---- picking -----------------------------------------------------------------------
+    def pick(self, origin, direction) -> Hit | None:
+        """The first surface point of any body along a ray, or None."""
+        with self.lock:
+            best = None
+            for b in range(self.n_bodies):
+                V = self.scene.vertices(b)
+                hit = ray_triangles(origin, direction, V, self._faces[b])
+                if hit is not None and (best is None or hit[1] < best.t):
+                    face, t, bary = hit
+                    sp = SurfacePoint(face, bary)
+                    best = Hit(b, face, bary, sp.position(V, self._faces[b]), t)
+            return best
+
+    def nearest(self, body: int, point) -> tuple[Hit, float]:
+        """The surface point of `body` nearest to world `point` (3,), and its distance."""
+        with self.lock:
+            V = self.scene.vertices(body)
+            sp, dist = nearest_surface_point(point, V, self._faces[body], self._vert_faces[body])
+            return Hit(body, sp.face, sp.bary, sp.position(V, self._faces[body])), dist
+
+    # ---- grab, drag, throw -------------------------------------------------------------
+    def grab(self, hit: Hit, pointer=None, view_direction=None, client: int = 0) -> Grab:
+        """Grab the picked point `hit`; the pointer is at `pointer` (3,) (default the point itself)
+        and the camera looks along `view_direction` (3,) (default: from above, against gravity or -z).
+        The pointer then moves on the plane through the point that faces the camera."""
+        with self.lock:
+            self.release(client)
+            s = self.scene
+            b = int(hit.body)
+            pos = np.asarray(hit.position, float)
+            R = quat.to_matrix(s.state.orientation[b])
+            local = R.T @ (pos - s.state.position[b])
+            n = np.asarray(view_direction if view_direction is not None else [0.0, 0.0, -1.0], float)
+            n = -n / max(np.linalg.norm(n), 1e-300)
+            pointer = pos if pointer is None else np.asarray(pointer, float)
+            g = Grab(b, SurfacePoint(int(hit.face), np.asarray(hit.bary, float)), local, pos.copy(), n,
+                     pos - pointer, pos.copy(), pos.copy())
+            self.grabs[client] = g
+            self._log(f"grab body {b} at {np.round(pos, 3).tolist()}")
+            self._changed()
+            return g
+
+    def grab_ray(self, origin, direction, client: int = 0) -> Grab | None:
+        """Grab the first point along a ray (the view ray: the plane faces it); None on a miss."""
+        with self.lock:
+            hit = self.pick(origin, direction)
+            if hit is None:
+                return None
+            return self.grab(hit, view_direction=direction, client=client)
+
+    def drag_to(self, pointer, client: int = 0) -> None:
+        """Move the pointer to world `pointer` (3,) (on the grab plane): the spring's target follows."""
+        with self.lock:
+            g = self.grabs.get(client)
+            if g is None:
+                return
+            g.target = np.asarray(pointer, float) + g.offset
+            self._changed()
+
+    def drag_ray(self, origin, direction, client: int = 0) -> bool:
+        """Move the pointer to where a ray meets the grab plane; False when it runs parallel to it."""
+        with self.lock:
+            g = self.grabs.get(client)
+            if g is None:
+                return False
+            o, d = np.asarray(origin, float), np.asarray(direction, float)
+            den = float(d @ g.plane_normal)
+            if abs(den) < 1e-9 * max(np.linalg.norm(d), 1e-300):
+                return False
+            t = float((g.plane_point - o) @ g.plane_normal) / den
+            if t <= 0:
+                return False
+            self.drag_to(o + t * d - g.offset, client)   # the ray meets the plane at the grab point itself
+            return True
+
+    def release(self, client: int = 0) -> bool:
+        """Let go: the spring force goes, the body keeps the velocity it has (a throw)."""
+        with self.lock:
+            g = self.grabs.pop(client, None)
+            if g is None:
+                return False
+            self.scene.release_force(("grab", client))
+            v = self.scene.velocities[g.body]
+            self._log(f"release body {g.body} at {np.linalg.norm(v):.2f} m/s")
+            self._changed()
+            return True
+
+    def grab_force(self, client: int = 0) -> np.ndarray | None:
+        """The grab force last held [N] (3,), or None when `client` holds nothing."""
+        g = self.grabs.get(client)
+        return None if g is None else g.force.copy()
+
+    def _update_grabs(self, h: float) -> None:
+        """Glide each target over h [s] and hold the spring-damper force at the grabbed point."""
+        s = self.scene
+        a = 1.0 - math.exp(-h / DRAG_TAU)
+        omega = 2.0 * math.pi * self.grab_hz
+        gnorm = max(float(np.linalg.norm(self._gravity)), 9.81)
+        for client, g in self.grabs.items():
+            m = float(self.masses[g.body])
+            step = a * (g.target - g.applied)
+            g.applied = g.applied + step
+            g.applied_vel = step / h
+            V = s.vertices(g.body)
+            ids = self._faces[g.body][g.point.face]
+            p = g.point.bary @ V[ids]
+            w = s.angular_velocities[g.body]
+            vp = s.state.velocity[g.body] + np.cross(w, p - s.state.position[g.body])
+            f = m * omega ** 2 * (g.applied - p) + 2.0 * GRAB_ZETA * m * omega * (g.applied_vel - vp)
+            cap = MAX_ACCEL * m * gnorm / 9.81
+            fn = float(np.linalg.norm(f))
+            if fn > cap:
+                f *= cap / fn
+            R = quat.to_matrix(s.state.orientation[g.body])
+            inertia = R @ s.bodies.bodies[g.body].inertia @ R.T
+            torque = -GRAB_SPIN * omega * (inertia @ w)
+            g.force = f
+            s.hold_force(("grab", client), g.body, f, p, torque=torque, vertices=ids, weights=g.point.bary)
+
+    # ---- poke --------------------------------------------------------------------------
+    def poke(self, hit: Hit, direction, strength: float | None = None) -> np.ndarray:
+        """An impulse [N s] at the picked point along `direction` (3,) (the view ray), delivered over
+        the next step: mass x POKE_SPEED x strength.  Returns it."""
+        with self.lock:
+            d = np.asarray(direction, float)
+            d = d / max(np.linalg.norm(d), 1e-300)
+            k = self.poke_strength if strength is None else float(strength)
+            j = k * POKE_SPEED * float(self.masses[hit.body]) * d
+            ids = self._faces[hit.body][hit.face]
+            self._kicks.append((int(hit.body), j, np.asarray(hit.position, float), ids, np.asarray(hit.bary, float)))
+            self._log(f"poke body {hit.body}: {np.linalg.norm(j):.3g} N s")
+            self._changed()
+            return j
+
+    def click(self, origin, direction) -> str:
+        """A click along a ray: poke the body it hits ('poke') or nothing ('miss')."""
+        with self.lock:
+            hit = self.pick(origin, direction)
+            if hit is None:
+                return "miss"
+            self.poke(hit, direction)
+            return "poke"
+
+    # ---- stepping ----------------------------------------------------------------------
+    def _step(self, n: int) -> None:
+        """n steps of dt; grab forces are updated before each step, a poke is held over one step."""
+        if n <= 0:
+            return
+        s = self.scene
+        kicks, self._kicks = self._kicks, []
+        dt = self.dt
+
+        def before(scene, k):
+            if k == 0:
+                for i, (b, j, p, ids, w) in enumerate(kicks):
+                    scene.hold_force(("poke", i), b, j / dt, p, vertices=ids, weights=w)
+            elif k == 1:
+                for i in range(len(kicks)):
+                    scene.release_force(("poke", i))
+            if self.grabs:
+                self._update_grabs(dt)
+
+        try:
+            if kicks or self.grabs:
+                s.step_with(n, before)
+            else:
+                s.step(n)
+        finally:
+            for i in range(len(kicks)):
+                s.release_force(("poke", i))
+        self._changed()
+
+    def single_step(self, n: int | None = None) -> None:
+        """Advance n steps (default one 1/60 s frame of simulated time), even when paused."""
+        with self.lock:
+            self._step(self.steps_per_frame if n is None else int(n))
+
+    @property
+    def steps_per_frame(self) -> int:
+        """Steps in one 1/60 s display frame of simulated time."""
+        return max(1, round(1.0 / (60.0 * self.dt)))
+
+    def advance(self, wall_dt: float, budget: float | None = None) -> int:
+        """Advance by `wall_dt` seconds of wall time times the time scale, in whole steps of dt (the
+        remainder carries over).  At most max_lag of wall time is caught up per call, and stepping
+        stops once it has taken `budget` seconds of wall time (default max_lag): a scene that cannot
+        keep up runs slower than real time (the stats say how much) instead of piling up lag.
+        Returns the steps taken."""
+        t0 = time.perf_counter()
+        budget = self.max_lag if budget is None else float(budget)
+        with self.lock:
+            if self.paused:
+                self._debt = 0.0
+                due = 0
+            else:
+                self._debt += min(max(float(wall_dt), 0.0), self.max_lag) * self.time_scale
+                due = int(self._debt / self.dt + 1e-9)
+            gen = self.generation
+            chunk = max(1, min(due, self._chunk_steps()))
+        taken = 0
+        while taken < due:
+            with self.lock:
+                if self.paused or self.generation != gen:
+                    break
+                m = min(chunk, due - taken)
+                t1 = time.perf_counter()
+                self._step(m)
+                self._debt -= m * self.dt
+                self._step_cost = (time.perf_counter() - t1) / m
+                taken += m
+            if time.perf_counter() - t0 > budget:
+                break
+        with self.lock:
+            if taken < due and self.generation == gen:
+                self._debt = self._debt % self.dt        # behind: drop the whole steps left, do not pile up
+            st = self.stats
+            st._win_steps += taken
+            st._win_sim += taken * self.dt
+            now = time.perf_counter()
+            span = now - st._win_t
+            if span >= 0.5:
+                st.steps_per_s = st._win_steps / span
+                st.real_time_factor = st._win_sim / span
+                st.frames_per_s = st._win_frames / span
+                st._win_t, st._win_steps, st._win_sim, st._win_frames = now, 0, 0.0, 0
+        return taken
+
+    _step_cost = 0.0
+
+    def _chunk_steps(self) -> int:
+        """Steps per lock hold: about CHUNK_WALL of wall time at the measured cost of a step."""
+        if self._step_cost <= 0:
+            return 4
+        return max(1, int(CHUNK_WALL / self._step_cost))
+
+    def _restart_stats(self) -> None:
+        """Start a new stats window (after a change of pace: pause, time scale, reset)."""
+        st = self.stats
+        st._win_t, st._win_steps, st._win_sim, st._win_frames = time.perf_counter(), 0, 0.0, 0
+
+    def note_frame(self, seconds: float) -> None:
+        """Record that a frame went out and took `seconds` to build and send."""
+        st = self.stats
+        st._win_frames += 1
+        st.frame_ms = 0.9 * st.frame_ms + 0.1 * 1e3 * seconds if st.frame_ms else 1e3 * seconds
+
+    # ---- transport and parameters ------------------------------------------------------
+    def set_paused(self, paused: bool) -> None:
+        """Pause or resume the simulation clock (grabs stay; they act again on resume)."""
+        with self.lock:
+            self.paused = bool(paused)
+            self._debt = 0.0
+            self._restart_stats()
+
+    def reset(self) -> bool:
+        """Rebuild the scene from its source (a scene file is read again).  On an error (say the
+        file was edited and is now wrong) the running scene is kept, `last_error` says why, and
+        False is returned.  Parameters (pause, time scale, gravity switch, grab stiffness) stay."""
+        try:
+            scene = self._build()
+        except Exception as exc:  # noqa: BLE001 - report any failure to build, keep running
+            with self.lock:
+                self.last_error = f"reset failed, kept the running scene: {exc}"
+                self._log(self.last_error)
+            return False
+        with self.lock:
+            self._install(scene)
+            if not self.gravity_on:
+                scene.set_gravity(np.zeros(3))
+            self.last_error = None
+            self._log("reset")
+            return True
+
+    def set_time_scale(self, s: float) -> None:
+        """Simulated seconds per wall second (slow motion below 1)."""
+        if not (s > 0 and math.isfinite(s)):
+            raise OptionError(f"time scale must be > 0, got {s}")
+        with self.lock:
+            self.time_scale = float(s)
+            self._restart_stats()
+
+    def set_gravity(self, on: bool) -> None:
+        """Switch the scene's gravity off (weightless) or back on."""
+        with self.lock:
+            self.gravity_on = bool(on)
+            self.scene.set_gravity(self._gravity if on else np.zeros(3))
+
+    def set_grab_stiffness(self, hz: float) -> None:
+        """Natural frequency [Hz] of a grabbed body on the grab spring (> 0)."""
+        if not (hz > 0 and math.isfinite(hz)):
+            raise OptionError(f"grab stiffness must be > 0 Hz, got {hz}")
+        with self.lock:
+            self.grab_hz = float(hz)
+
+    def set_poke_strength(self, s: float) -> None:
+        """Poke impulse in units of mass x POKE_SPEED (>= 0)."""
+        if not (s >= 0 and math.isfinite(s)):
+            raise OptionError(f"poke strength must be >= 0, got {s}")
+        with self.lock:
+            self.poke_strength = float(s)
+
+    # ---- drawing and stats -------------------------------------------------------------
+    def frame(self) -> SceneFrame:
+        """Snapshot of what to draw now."""
+        with self.lock:
+            verts = [self.scene.vertices(b).astype(np.float32) for b in range(self.n_bodies)]
+            grabs = [(g.point.position(verts[g.body].astype(np.float64), self._faces[g.body]), g.applied.copy())
+                     for g in self.grabs.values()]
+            return SceneFrame(verts, grabs, self.scene.time, self._serial, self.generation)
+
+    def describe(self) -> dict:
+        """Parameters and live figures, JSON-ready (the stats panel and tests read it)."""
+        with self.lock:
+            s, st = self.scene, self.stats
+            e = s.energies()
+            kin, ela, pot = (float(np.sum(e[k])) for k in ("kinetic", "elastic", "potential"))
+            return {
+                "source": self.source, "n_bodies": self.n_bodies, "sim_time": s.time, "steps": s.n_steps,
+                "dt": self.dt, "paused": self.paused, "time_scale": self.time_scale, "gravity": self.gravity_on,
+                "grab_hz": self.grab_hz, "poke_strength": self.poke_strength, "n_grabs": len(self.grabs),
+                "contacts": int(s.contact_count), "steps_per_s": st.steps_per_s,
+                "real_time_factor": st.real_time_factor, "frames_per_s": st.frames_per_s, "frame_ms": st.frame_ms,
+                "kinetic": kin, "elastic": ela, "potential": pot, "energy": kin + ela + pot,
+                "error": self.last_error,
+            }
