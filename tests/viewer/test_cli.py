@@ -37,11 +37,7 @@ def test_view_precomputes_a_shape_on_the_fly(capsys):
     assert "http://localhost:" in out
 
 
-def test_view_refuses_scenes_and_missing_models(tmp_path, capsys):
-    scene = tmp_path / "scene.toml"
-    scene.write_text("[scene]\n")
-    code, _, err = run(capsys, "view", str(scene))
-    assert code == 2 and "scenes are not supported" in err
+def test_view_refuses_missing_models(tmp_path, capsys):
     code, _, err = run(capsys, "view", str(tmp_path / "nope.npz"))
     assert code == 2 and "does not exist" in err
     code, _, err = run(capsys, "view", "beam:1,0.1,0.1:6", "--fix-box", "-1", "-1", "-1", "1e-9", "1", "1",

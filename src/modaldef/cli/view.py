@@ -1,7 +1,8 @@
-"""`modaldef view MODEL`: poke, pull and pin a model in the browser.
+"""`modaldef view MODEL | SCENE.toml`: poke, pull and pin a model, or run a scene live, in the browser.
 
 MODEL is a model file from `modaldef precompute`, or a mesh / built-in shape, which is
-precomputed on the fly with the precompute options given here.
+precomputed on the fly with the precompute options given here.  SCENE.toml is a free-body scene
+(docs/scenes.md): its bodies fall, collide and can be grabbed and thrown with the mouse.
 """
 from __future__ import annotations
 
@@ -12,13 +13,17 @@ from pathlib import Path
 from ..errors import ModelFileError, OptionError
 from .precompute import add_precompute_options, precompute_kwargs
 
+MODEL_DT = 1e-3  # [s] the model viewer's step when --dt is not given
+
 
 def add_parser(sub) -> argparse.ArgumentParser:
-    p = sub.add_parser("view", help="view a model in the browser: drag, pin and poke it in real time",
-                       description="Serve a model in the browser (viser): drag the object, shift-click to pin, "
-                                   "click to poke.  MODEL is a model file, or a mesh or built-in shape that "
-                                   "is precomputed first.")
-    p.add_argument("model", metavar="MODEL", help="model file (.npz), mesh file or built-in shape spec")
+    p = sub.add_parser("view", help="view a model (drag, pin, poke) or run a scene (grab, throw) in the browser",
+                       description="Serve a model or a scene in the browser (viser).  MODEL is a model file, or a "
+                                   "mesh or built-in shape that is precomputed first: drag the object, shift-click "
+                                   "to pin, click to poke.  SCENE.toml is a free-body scene run live in real time: "
+                                   "drag a body to pull it, let go to throw it, click to poke it.")
+    p.add_argument("model", metavar="MODEL|SCENE.toml",
+                   help="model file (.npz), mesh file, built-in shape spec, or scene file (.toml)")
     add_server_options(p)
     add_precompute_options(p)
     return p
@@ -30,11 +35,12 @@ def add_server_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--host", default="127.0.0.1",
                    help="address to listen on (default %(default)s: this machine only; 0.0.0.0 exposes it)")
     g.add_argument("--port", type=int, default=8080, help="port (default %(default)s; the next free one if busy; 0: any)")
-    g.add_argument("--dt", type=float, default=1e-3, metavar="S", help="simulation time step [s] (default %(default)g)")
+    g.add_argument("--dt", type=float, default=None, metavar="S",
+                   help=f"simulation time step [s] (default {MODEL_DT:g} for a model, the file's `dt` for a scene)")
     g.add_argument("--frame-rate", type=float, default=60.0, metavar="HZ",
                    help="vertex updates sent to the browser per second (default %(default)g)")
     g.add_argument("--duration", type=float, default=None, metavar="S",
-                   help="stop after this many seconds (default: run until Ctrl-C)")
+                   help="stop after this many seconds of wall time (default: run until Ctrl-C)")
 
 
 def _is_model_file(path: Path) -> bool:
@@ -50,14 +56,17 @@ def _is_model_file(path: Path) -> bool:
         return True  # let load() say what is wrong with it
 
 
+def _is_scene_file(source: str) -> bool:
+    return Path(source).suffix.lower() == ".toml"
+
+
 def load_or_precompute(source: str, args):
     """The model named by `source`: a model file is loaded, anything else precomputed."""
     from ..model import load
 
     path = Path(source)
-    if path.suffix.lower() == ".toml":
-        raise OptionError(f"'{source}' looks like a scene file; scenes are not supported by `modaldef view` yet "
-                          "(give a model file, a mesh or a built-in shape)")
+    if _is_scene_file(source):
+        raise OptionError(f"'{source}' is a scene file, not a model (run it with `modaldef view {source}`)")
     if _is_model_file(path):
         return load(path)
     if path.suffix.lower() == ".npz" and not path.exists():
@@ -69,13 +78,12 @@ def load_or_precompute(source: str, args):
     return precompute(source, progress=True, **precompute_kwargs(args))
 
 
-def serve(model, args, title: str) -> int:
-    """Run the viewer on `model` until Ctrl-C (or --duration); prints the URL."""
+def _run_viewer(viewer, args) -> int:
+    """Start `viewer`, print its URL, run until Ctrl-C (or --duration), stop it cleanly."""
     import time
 
-    from ..viewer.server import Viewer
-
-    viewer = Viewer(model, host=args.host, port=args.port, dt=args.dt, fps=args.frame_rate, title=title)
+    if args.duration is not None and not args.duration >= 0:
+        raise OptionError(f"--duration must be >= 0 seconds, got {args.duration}")
     viewer.start()
     try:
         print(f"modaldef viewer: open {viewer.url} in a browser (Ctrl-C stops)", flush=True)
@@ -93,6 +101,43 @@ def serve(model, args, title: str) -> int:
     return 0
 
 
+def serve(model, args, title: str) -> int:
+    """Run the viewer on `model` until Ctrl-C (or --duration); prints the URL."""
+    from ..viewer.server import Viewer
+
+    dt = MODEL_DT if args.dt is None else args.dt
+    viewer = Viewer(model, host=args.host, port=args.port, dt=dt, fps=args.frame_rate, title=title)
+    return _run_viewer(viewer, args)
+
+
+def _precompute_options_given(args) -> list[str]:
+    """The precompute options set to something other than their defaults (they do not apply to scenes)."""
+    p = argparse.ArgumentParser(add_help=False)
+    add_precompute_options(p)
+    defaults = vars(p.parse_args([]))
+    return ["--" + k.replace("_", "-") for k, v in defaults.items() if getattr(args, k, v) != v]
+
+
+def serve_scene(source: str, args) -> int:
+    """Run the scene file `source` live in the browser until Ctrl-C (or --duration); prints the URL."""
+    from ..viewer.scene_controller import SceneController
+    from ..viewer.scene_server import SceneViewer
+
+    from ..scene.toml import read_scene
+
+    given = _precompute_options_given(args)
+    if given:
+        raise OptionError(f"{', '.join(given)} {'does' if len(given) == 1 else 'do'} not apply to a scene file: "
+                          f"set them per [[body]] in '{source}' (see docs/scenes.md)")
+    spec = read_scene(source)                     # a bad file says what is wrong before anything else
+    print(f"building scene {source} ({len(spec['body'])} bodies) ...", file=sys.stderr, flush=True)
+    controller = SceneController.from_toml(source, dt=args.dt)
+    viewer = SceneViewer(controller, host=args.host, port=args.port, fps=args.frame_rate)
+    return _run_viewer(viewer, args)
+
+
 def run(args) -> int:
+    if _is_scene_file(args.model):
+        return serve_scene(args.model, args)
     model = load_or_precompute(args.model, args)
     return serve(model, args, title=Path(args.model).name)

@@ -519,7 +519,8 @@ class SceneController:
             kin, ela, pot = (float(np.sum(e[k])) for k in ("kinetic", "elastic", "potential"))
             return {
                 "source": self.source, "n_bodies": self.n_bodies, "sim_time": s.time, "steps": s.n_steps,
-                "dt": self.dt, "paused": self.paused, "time_scale": self.time_scale, "gravity": self.gravity_on,
+                "dt": self.dt, "paused": self.paused, "time_scale": self.time_scale,
+                "gravity": self.gravity_on and self.gravity_available,
                 "grab_hz": self.grab_hz, "poke_strength": self.poke_strength, "n_grabs": len(self.grabs),
                 "contacts": int(s.contact_count), "steps_per_s": st.steps_per_s,
                 "real_time_factor": st.real_time_factor, "frames_per_s": st.frames_per_s, "frame_ms": st.frame_ms,

@@ -1,0 +1,411 @@
+"""The scene viewer: a free-body scene run live in the browser (viser), bound to a SceneController.
+
+Three loops, as in the model viewer (:mod:`modaldef.viewer.server`): viser's own server thread
+(events in, messages out), a simulation thread that advances the controller in real time, and a
+frame thread that pushes each body's deformed surface to the browser at `fps`.  The callbacks
+below only translate viser events into controller calls.
+
+>>> with SceneViewer(SceneController.from_toml("scene.toml"), port=0) as v:   # doctest: +SKIP
+...     print(v.url)
+"""
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import threading
+import time
+import warnings
+
+import numpy as np
+
+from ..errors import ModaldefError, ModaldefWarning
+from .scene_controller import POKE_SPEED, SceneController
+from .server import LOCAL_HOSTS, _import_viser
+
+PALETTE = [(235, 150, 90), (90, 150, 235), (120, 200, 110), (230, 200, 80), (200, 110, 200), (90, 200, 200)]
+GROUND_COLOR = (205, 208, 212)
+GRAB_COLOR = (40, 200, 90)
+
+
+def body_color(spec_body: dict, b: int) -> tuple[int, int, int]:
+    """The body's `color` (0..1 floats) as 0..255 ints, else a palette colour."""
+    c = spec_body.get("color")
+    if c is not None:
+        return tuple(int(round(255 * min(max(float(x), 0.0), 1.0))) for x in c)
+    return PALETTE[b % len(PALETTE)]
+
+
+def rotation_to(normal) -> np.ndarray:
+    """(4,) unit quaternion w, x, y, z turning +z onto `normal` (3,)."""
+    n = np.asarray(normal, float)
+    n = n / np.linalg.norm(n)
+    z = np.array([0.0, 0.0, 1.0])
+    c = float(z @ n)
+    if c < -1 + 1e-12:
+        return np.array([0.0, 1.0, 0.0, 0.0])               # half a turn about x
+    axis = np.cross(z, n)
+    q = np.array([1.0 + c, *axis])
+    return q / np.linalg.norm(q)
+
+
+def nice_step(x: float) -> float:
+    """1, 2 or 5 times a power of ten, near x > 0."""
+    e = math.floor(math.log10(x))
+    m = x / 10 ** e
+    return (1 if m < 1.5 else 2 if m < 3.5 else 5 if m < 7.5 else 10) * 10 ** e
+
+
+def frame_camera(scene, spec: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """(eye, target, up, fov [deg]) that frame every body at the start, with its footprint on the
+    grounds below it; the scene's [camera] keys win where given."""
+    cam = spec.get("camera", {}) or {}
+    g = np.asarray(spec.get("gravity", [0, 0, -9.81]), float)
+    up = np.asarray(cam.get("up") or (-g if np.linalg.norm(g) > 0 else [0, 0, 1.0]), float)
+    up = up / np.linalg.norm(up) if np.linalg.norm(up) > 0 else np.array([0.0, 0.0, 1.0])
+    pts = np.concatenate([scene.vertices(b) for b in range(scene.n_bodies)])
+    lo, hi = pts.min(0), pts.max(0)
+    size = float(np.linalg.norm(hi - lo)) or 1.0
+    shown = [pts]
+    for gr in scene.collision.grounds:                       # where the bodies will land
+        d = (pts - gr.point) @ gr.normal
+        if 0 <= d.min() < 3 * size:
+            shown.append(pts - d[:, None] * gr.normal[None, :])
+    pts = np.concatenate(shown)
+    lo, hi = pts.min(0), pts.max(0)
+    target = np.asarray(cam["target"], float) if cam.get("target") else 0.5 * (lo + hi)
+    fov = float(cam.get("fov") or 40.0)
+    if cam.get("position"):
+        eye = np.asarray(cam["position"], float)
+    else:
+        radius = 0.5 * float(np.linalg.norm(hi - lo)) + 1e-3
+        side = np.cross(up, [1.0, 0, 0]) if abs(up[0]) < 0.9 else np.cross(up, [0, 1.0, 0])
+        side /= np.linalg.norm(side)
+        fwd = np.cross(side, up)
+        view = -0.75 * fwd + 0.45 * side + 0.45 * up
+        view /= np.linalg.norm(view)
+        eye = target + view * radius / math.tan(math.radians(fov) / 2) * 1.5
+    return eye, target, up, fov
+
+
+class SceneViewer:
+    """Serve a live scene in the browser; a handle over the running viewer.
+
+    controller: the SceneController (its scene is stepped by this viewer's simulation thread).
+    host / port: where to listen (127.0.0.1 by default; port 0 picks a free one).  fps: surface
+    updates sent per second at most; title: page title (default the scene's title or file name);
+    shadows: cast shadows; environment: image-based lighting (viser's environment map).  Software
+    WebGL (no GPU) draws much faster without either: its first frame with the environment map
+    takes seconds.  `start()` (or a `with` block) starts it, `stop()` stops it.
+    """
+
+    def __init__(self, controller: SceneController, *, host: str = "127.0.0.1", port: int = 8080,
+                 fps: float = 60.0, title: str | None = None, shadows: bool = True, environment: bool = True):
+        if not (fps > 0 and math.isfinite(fps)):
+            raise ModaldefError(f"the frame rate must be > 0 per second, got {fps}")
+        if not 0 <= int(port) <= 65535:
+            raise ModaldefError(f"--port must be in 0..65535, got {port}")
+        self.controller = controller
+        spec_title = controller.scene.spec.get("title") or ""
+        self.title = title or spec_title or controller.source
+        self.host, self.port, self.fps, self.shadows = host, int(port), float(fps), bool(shadows)
+        self.environment = bool(environment)
+        self.server = None
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self.meshes: list = []
+        self.grounds: list = []
+        self._grab_nodes: list = []
+        self._grab_lines = None
+        self._sent: list[np.ndarray | None] = []
+        self._layout = None
+        self._generation = -1
+        self.frames_sent = 0
+
+    # ---- lifecycle ---------------------------------------------------------------------
+    @property
+    def url(self) -> str:
+        """The address to open in a browser."""
+        if self.server is None:
+            raise RuntimeError("the viewer is not running (call start())")
+        host = self.server.get_host()
+        shown = "localhost" if host in ("127.0.0.1", "localhost") else ("[::1]" if host == "::1" else host)
+        return f"http://{shown}:{self.server.get_port()}"
+
+    def start(self) -> "SceneViewer":
+        """Start the server, the simulation thread and the frame thread; returns self."""
+        viser = _import_viser()
+        if self.host not in LOCAL_HOSTS:
+            warnings.warn(f"the viewer listens on {self.host}: anyone who can reach this machine can "
+                          "connect and drive it", ModaldefWarning, stacklevel=2)
+        with contextlib.redirect_stdout(io.StringIO()):     # viser prints its own address box
+            self.server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
+        self._setup_view()
+        with self.controller.lock:
+            self._build_scene()
+        self._build_gui()
+        self._stop.clear()
+        for name, target in (("modaldef-scene-sim", self._sim_loop), ("modaldef-scene-frames", self._frame_loop)):
+            t = threading.Thread(target=target, name=name, daemon=True)
+            t.start()
+            self._threads.append(t)
+        return self
+
+    def stop(self) -> None:
+        """Stop the loops and the server (idempotent)."""
+        self._stop.set()
+        for t in self._threads:
+            t.join(timeout=5.0)
+        self._threads.clear()
+        if self.server is not None:
+            server, self.server = self.server, None
+            with contextlib.redirect_stdout(io.StringIO()):
+                server.stop()
+
+    def __enter__(self) -> "SceneViewer":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def serve_forever(self) -> None:
+        """Block until Ctrl-C, then stop cleanly."""
+        try:
+            while not self._stop.wait(0.25):
+                pass
+        except KeyboardInterrupt:
+            pass
+        finally:
+            self.stop()
+
+    # ---- loops -------------------------------------------------------------------------
+    def _sim_loop(self) -> None:
+        """Real time: each tick advances by the wall time since the last one (see advance())."""
+        tick = 1.0 / 250.0
+        last = time.perf_counter()
+        while not self._stop.is_set():
+            now = time.perf_counter()
+            try:
+                self.controller.advance(now - last)
+            except Exception as exc:  # a failing step must not kill the loop silently
+                warnings.warn(f"simulation step failed: {type(exc).__name__}: {exc}; paused", ModaldefWarning)
+                self.controller.set_paused(True)
+                self.controller.last_error = f"step failed ({type(exc).__name__}: {exc}); paused, reset to go on"
+            last = now
+            rest = tick - (time.perf_counter() - now)
+            if rest > 0:
+                self._stop.wait(rest)
+
+    def _frame_loop(self) -> None:
+        """Push the latest surfaces at `fps`, and refresh the stats panel twice a second."""
+        period = 1.0 / self.fps
+        last_serial, next_stats = -1, 0.0
+        while not self._stop.is_set():
+            t0 = time.perf_counter()
+            try:
+                frame = self.controller.frame()
+                if frame.serial != last_serial:
+                    last_serial = frame.serial
+                    if self._push(frame):
+                        self.controller.note_frame(time.perf_counter() - t0)
+                if t0 >= next_stats:
+                    self._update_stats()
+                    next_stats = t0 + 0.5
+            except Exception as exc:  # keep drawing through one bad frame, but say so
+                if self._stop.is_set() or self.server is None:
+                    return
+                warnings.warn(f"viewer frame failed: {type(exc).__name__}: {exc}", ModaldefWarning)
+                self._stop.wait(0.5)
+            rest = period - (time.perf_counter() - t0)
+            if rest > 0:
+                self._stop.wait(rest)
+
+    # ---- scene -------------------------------------------------------------------------
+    def _setup_view(self) -> None:
+        s, c = self.server, self.controller
+        eye, target, up, fov = frame_camera(c.scene, c.scene.spec)
+        s.scene.set_up_direction(tuple(float(v) for v in up))
+        if not self.shadows:
+            s.scene.configure_default_lights(True, cast_shadow=False)
+        if not self.environment:                             # a cheap fill light instead
+            s.scene.configure_environment_map(None)
+            s.scene.add_light_hemisphere("/fill", sky_color=(255, 255, 255), ground_color=(110, 110, 120),
+                                         intensity=1.2, position=tuple(float(v) for v in 10 * up))
+        s.initial_camera.fov = math.radians(fov)
+        s.initial_camera.look_at = tuple(float(v) for v in target)
+        s.initial_camera.position = tuple(float(v) for v in eye)
+        self.camera = (eye, target, up, fov)
+
+    def _signature(self):
+        sc = self.controller.scene
+        return (tuple(sc.faces(b).shape for b in range(sc.n_bodies)),
+                tuple((tuple(g.point), tuple(g.normal)) for g in sc.collision.grounds))
+
+    def _build_scene(self) -> None:
+        """Body surfaces and ground planes of the controller's scene (called under its lock)."""
+        s, c = self.server, self.controller
+        sc = c.scene
+        for node in self.meshes + self.grounds:
+            node.remove()
+        self.meshes, self.grounds = [], []
+        size = c.size
+        cell = nice_step(max(size, 1e-3) / 4)
+        width = max(40 * size, 40 * cell)
+        for i, g in enumerate(sc.collision.grounds):
+            centre = c.center - float((c.center - g.point) @ g.normal) * g.normal   # under the bodies
+            self.grounds.append(s.scene.add_grid(
+                f"/ground/{i}", width=width, height=width, cell_size=cell, section_size=5 * cell,
+                plane_color=GROUND_COLOR, plane_opacity=0.6, shadow_opacity=0.25 if self.shadows else 0.0,
+                wxyz=tuple(float(v) for v in rotation_to(g.normal)), position=tuple(float(v) for v in centre)))
+        self._sent = []
+        for b in range(sc.n_bodies):
+            faces = np.asarray(sc.faces(b), np.uint32)
+            mesh = s.scene.add_mesh_simple(
+                f"/bodies/{b}", sc.vertices(b).astype(np.float32), faces,
+                color=body_color(sc.spec["body"][b], b), flat_shading=len(faces) < 2000, side="double",
+                cast_shadow=self.shadows, receive_shadow=self.shadows)
+            self._bind_pointer(mesh, b)
+            self.meshes.append(mesh)
+            self._sent.append(None)
+        self._layout = self._signature()
+        self._generation = c.generation
+
+    def _bind_pointer(self, node, body: int) -> None:
+        """A drag on a body grabs it; a click pokes it."""
+        c = self.controller
+
+        @node.on_click
+        def _(event) -> None:
+            c.click(event.ray_origin, event.ray_direction)
+
+        @node.on_drag("left")
+        async def _(event) -> None:
+            # async: runs in order on viser's loop, so a start always precedes its updates.
+            if event.phase == "start":
+                self._grab(event, body)
+            elif event.phase == "update":
+                c.drag_to(event.end_position, client=event.client_id)
+            else:
+                c.release(client=event.client_id)
+
+    def _grab(self, event, body: int) -> None:
+        """Pick along the ray from the camera through the grabbed point (every body's current
+        surface), else the point of `body` nearest to it; grab it on viser's drag plane."""
+        import viser.transforms as tf
+
+        c = self.controller
+        p = np.asarray(event.start_position, float)
+        cam = event.client.camera
+        origin = np.asarray(cam.position, float)
+        view = tf.SO3(np.asarray(cam.wxyz)).as_matrix()[:, 2]       # the camera's forward axis
+        with c.lock:
+            hit = c.pick(origin, p - origin)
+            if hit is None or np.linalg.norm(hit.position - p) > 0.05 * c.size:
+                hit, dist = c.nearest(body, p)
+                if dist > 0.1 * c.size:
+                    return
+            c.grab(hit, pointer=event.end_position, view_direction=view, client=event.client_id)
+
+    def _push(self, frame) -> bool:
+        """Send one frame: the surfaces that moved, and the grab markers.  Returns whether surface
+        data went out."""
+        c = self.controller
+        if frame.generation != self._generation:            # reset: a new scene, maybe another layout
+            with c.lock:
+                if self._signature() != self._layout:
+                    self._build_scene()
+                self._generation = c.generation
+            self._sent = [None] * len(self.meshes)
+        sent = self.frames_sent
+        tol = 1e-5 * c.size
+        for b, pos in enumerate(frame.vertices[:len(self.meshes)]):
+            last = self._sent[b]
+            if last is None or float(np.abs(pos - last).max()) > tol:
+                self.meshes[b].vertices = pos
+                self._sent[b] = pos
+                self.frames_sent += 1
+        self._sync_grabs(frame)
+        return self.frames_sent > sent
+
+    def _sync_grabs(self, frame) -> None:
+        """A marker on each grabbed point, a line to where the spring pulls it."""
+        s, c = self.server, self.controller
+        r = 0.015 * c.size
+        while len(self._grab_nodes) > len(frame.grabs):
+            self._grab_nodes.pop().remove()
+        for i, (p, _) in enumerate(frame.grabs):
+            if i == len(self._grab_nodes):
+                self._grab_nodes.append(s.scene.add_icosphere(f"/grab/{i}", radius=r, color=GRAB_COLOR,
+                                                              position=tuple(map(float, p))))
+            else:
+                self._grab_nodes[i].position = tuple(float(v) for v in p)
+        if frame.grabs:
+            seg = np.array([[p, t] for p, t in frame.grabs], np.float32)
+            if self._grab_lines is None:
+                self._grab_lines = s.scene.add_line_segments("/grab/lines", seg, colors=GRAB_COLOR, thickness=2.0,
+                                                             thickness_units="screen")
+            else:
+                self._grab_lines.points = seg
+                if not self._grab_lines.visible:
+                    self._grab_lines.visible = True
+        elif self._grab_lines is not None and self._grab_lines.visible:
+            self._grab_lines.visible = False
+
+    # ---- GUI ---------------------------------------------------------------------------
+    def _build_gui(self) -> None:
+        g, c = self.server.gui, self.controller
+        sc = c.scene
+        g.configure_theme(control_width="medium", show_logo=False, show_share_button=False)
+        g.main_panel.dock_right()
+        g.add_markdown(f"**{self.title}** · {sc.n_bodies} bodies · {len(sc.collision.grounds)} grounds · "
+                       f"dt {c.dt:g} s\n\n**Drag** a body to pull it (let go to throw it); a **click** pokes it.")
+        h = self.gui = {}
+        with g.add_folder("Simulation"):
+            h["pause"] = g.add_checkbox("Paused", False, hint="stop the simulation clock")
+            h["step"] = g.add_button("Step one frame", hint=f"{c.steps_per_frame} steps of {c.dt:g} s")
+            h["reset"] = g.add_button("Reset", hint="rebuild the scene from its file (edits show up)")
+            h["time_scale"] = g.add_slider("Time scale", 0.05, 2.0, 0.05, 1.0, hint="slow motion below 1")
+            h["gravity"] = g.add_checkbox("Gravity", c.gravity_available, disabled=not c.gravity_available,
+                                          hint="switch the scene's gravity off and on" if c.gravity_available
+                                          else "the scene has no gravity")
+        with g.add_folder("Interaction"):
+            h["grab_hz"] = g.add_slider("Grab stiffness [Hz]", 0.5, 10.0, 0.5, c.grab_hz,
+                                        hint="how fast a grabbed body follows the pointer (mass-scaled spring)")
+            h["poke"] = g.add_slider("Poke strength", 0.0, 4.0, 0.1, c.poke_strength,
+                                     hint=f"x mass x {POKE_SPEED:g} m/s along the view ray")
+        with g.add_folder("Stats"):
+            h["stats"] = g.add_markdown(self._stats_text())
+
+        h["pause"].on_update(lambda e: c.set_paused(h["pause"].value))
+        h["step"].on_click(lambda e: c.single_step())
+        h["reset"].on_click(lambda e: (c.reset(), self._update_stats()))
+        h["time_scale"].on_update(lambda e: c.set_time_scale(h["time_scale"].value))
+        h["gravity"].on_update(lambda e: c.set_gravity(h["gravity"].value))
+        h["grab_hz"].on_update(lambda e: c.set_grab_stiffness(h["grab_hz"].value))
+        h["poke"].on_update(lambda e: c.set_poke_strength(h["poke"].value))
+
+    def _stats_text(self) -> str:
+        d = self.controller.describe()
+        rt = d["real_time_factor"]
+        pace = f"**{rt:.2f}x** real time"
+        if d["paused"]:
+            pace += " (paused)"
+        elif d["steps"] and rt < 0.9 * d["time_scale"]:
+            pace += f" (asked {d['time_scale']:g}x: the steps are slower than real time)"
+        elif d["time_scale"] != 1:
+            pace += f" (slow motion {d['time_scale']:g}x)" if d["time_scale"] < 1 else f" ({d['time_scale']:g}x)"
+        text = (f"t = **{d['sim_time']:.2f} s** · {d['steps']:,} steps of {d['dt']:g} s  \n"
+                f"steps/s: **{d['steps_per_s']:,.0f}** · {pace}  \n"
+                f"frames/s: **{d['frames_per_s']:.1f}**, frame time {d['frame_ms']:.2f} ms  \n"
+                f"contacts: **{d['contacts']}** · grabs: {d['n_grabs']}  \n"
+                f"energy [J]: kinetic {d['kinetic']:.3g} · elastic {d['elastic']:.3g} · potential "
+                f"{d['potential']:.3g} · total **{d['energy']:.4g}**")
+        if d["error"]:
+            text += f"  \n**{d['error']}**"
+        return text
+
+    def _update_stats(self) -> None:
+        h, c = self.gui, self.controller
+        h["stats"].content = self._stats_text()
+        if h["pause"].value != c.paused:                     # paused by a failed step
+            h["pause"].value = c.paused
