@@ -1,8 +1,8 @@
 """The scene viewer in a real browser: headless Chromium (software WebGL) driven by Playwright.
 
 The page draws both bodies of a small scene in their colours where they project, a real mouse
-drag on a body pulls it the way the mouse went (off the ground) and letting go drops it, and the
-server shuts down cleanly with the page still open.  Screenshots go to tests/artifacts/viewer/.
+drag on a body pulls it the way the mouse went (off the ground) and letting go drops it, a click
+pokes a body, and the server shuts down cleanly with the page still open.  Screenshots go to tests/artifacts/viewer/.
 Like tests/viewer/test_browser.py (whose helpers this reuses) it fails without Chromium unless
 MODALDEF_SKIP_BROWSER=1.
 """
@@ -127,6 +127,19 @@ def test_mouse_drag_pulls_a_body_the_way_the_mouse_goes(session):
     # Let go: it falls back onto the ground.
     assert wait_for(lambda: c.vertices(0)[:, 2].min() < 2e-3, timeout=15)
     assert c.scene.held_forces == {}
+    assert not any(e.startswith("poke") for e in c.events)   # a drag is not a click
+
+
+def test_a_click_pokes_a_body(session):
+    viewer, page, client = session
+    c, cam = viewer.controller, client.camera
+    x0 = c.scene.positions[1]
+    (u, v), = project(cam, x0 + [0.0, 0.0, 0.1])[0]      # the small box's top face
+    page.mouse.click(u, v)
+    assert wait_for(lambda: any(e.startswith("poke body 1") for e in c.events), timeout=10)
+    # Knocked along the view ray: it slides away from the camera, over the ground.
+    ray = (x0 - cam.position) / np.linalg.norm(x0 - cam.position)
+    assert wait_for(lambda: (c.scene.positions[1] - x0)[:2] @ ray[:2] > 0.005, timeout=10)
 
 
 def test_server_shuts_down_cleanly(session):

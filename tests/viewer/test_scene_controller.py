@@ -240,18 +240,27 @@ def test_a_slow_scene_runs_slower_than_real_time_without_piling_up_lag(monkeypat
 
     def step(n=1):                                          # 4 ms a step: at most 0.25 x real time
         if slow[0]:
-            time.sleep(0.004 * n)
+            t = time.perf_counter() + 0.004 * n
+            while time.perf_counter() < t:                  # busy, as a real step is (holding the GIL)
+                pass
         return real_step(n)
 
     monkeypatch.setattr(c.scene, "step", step)
     with SimThread(c):
-        time.sleep(1.2)
+        waits = []                                          # meanwhile the frame thread draws
+        t_end = time.perf_counter() + 1.2
+        while time.perf_counter() < t_end:
+            t = time.perf_counter()
+            c.frame()
+            waits.append(time.perf_counter() - t)
+            time.sleep(1 / 60)
         t_slow, wall = c.sim_time, time.perf_counter()
         ratio = c.describe()["real_time_factor"]
         slow[0] = False                                     # fast again ...
         time.sleep(0.3)
         gained, wall = c.sim_time - t_slow, time.perf_counter() - wall
     assert t_slow < 0.3 * 1.2 and 0.1 < ratio < 0.3         # slower than real time, and the stats say so
+    assert len(waits) > 40 and np.median(waits) < 0.01 and max(waits) < 0.1   # frames never wait for long
     # ... it does not race to catch up the time it lost: real time from here on.
     assert gained <= wall + 2 * c.max_lag                 # (a step in flight at the switch, one capped catch-up)
 

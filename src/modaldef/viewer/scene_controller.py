@@ -34,6 +34,7 @@ MAX_ACCEL = 50.0       # [m/s^2] the grab force is capped at mass x this
 POKE_SPEED = 0.5       # [m/s] a poke of strength 1 is an impulse of mass x this along the view ray
 DRAG_TAU = 0.02        # [s] pointer events come at ~20 Hz: the spring's target glides between them
 CHUNK_WALL = 0.008     # [s] the simulation holds the lock at most about this long at a time
+YIELD = 2e-4           # [s] pause between chunks, so that other threads get the lock
 
 
 @dataclass
@@ -413,6 +414,10 @@ class SceneController:
                 taken += m
             if time.perf_counter() - t0 > budget:
                 break
+            if taken < due:
+                # Locks are not fair: without a pause the next chunk would take the lock again at
+                # once, and a frame, a click or the stats could wait for the whole advance().
+                time.sleep(YIELD)
         with self.lock:
             if taken < due and self.generation == gen:
                 self._debt = self._debt % self.dt        # behind: drop the whole steps left, do not pile up

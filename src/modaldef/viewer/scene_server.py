@@ -20,7 +20,7 @@ import warnings
 import numpy as np
 
 from ..errors import ModaldefError, ModaldefWarning
-from .scene_controller import POKE_SPEED, SceneController
+from .scene_controller import POKE_SPEED, YIELD, SceneController
 from .server import LOCAL_HOSTS, _import_viser
 
 PALETTE = [(235, 150, 90), (90, 150, 235), (120, 200, 110), (230, 200, 80), (200, 110, 200), (90, 200, 200)]
@@ -193,8 +193,7 @@ class SceneViewer:
                 self.controller.last_error = f"step failed ({type(exc).__name__}: {exc}); paused, reset to go on"
             last = now
             rest = tick - (time.perf_counter() - now)
-            if rest > 0:
-                self._stop.wait(rest)
+            self._stop.wait(max(rest, YIELD))               # behind or not, let the other threads in
 
     def _frame_loop(self) -> None:
         """Push the latest surfaces at `fps`, and refresh the stats panel twice a second."""
