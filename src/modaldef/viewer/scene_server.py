@@ -238,6 +238,7 @@ class SceneViewer:
     def _signature(self):
         sc = self.controller.scene
         return (tuple(sc.faces(b).shape for b in range(sc.n_bodies)),
+                tuple(body_color(sc.spec["body"][b], b) for b in range(sc.n_bodies)),
                 tuple((tuple(g.point), tuple(g.normal)) for g in sc.collision.grounds))
 
     def _build_scene(self) -> None:
@@ -393,14 +394,16 @@ class SceneViewer:
             pace += f" (asked {d['time_scale']:g}x: the steps are slower than real time)"
         elif d["time_scale"] != 1:
             pace += f" (slow motion {d['time_scale']:g}x)" if d["time_scale"] < 1 else f" ({d['time_scale']:g}x)"
-        text = (f"t = **{d['sim_time']:.2f} s** · {d['steps']:,} steps of {d['dt']:g} s  \n"
-                f"steps/s: **{d['steps_per_s']:,.0f}** · {pace}  \n"
-                f"frames/s: **{d['frames_per_s']:.1f}**, frame time {d['frame_ms']:.2f} ms  \n"
-                f"contacts: **{d['contacts']}** · grabs: {d['n_grabs']}  \n"
-                f"energy [J]: kinetic {d['kinetic']:.3g} · elastic {d['elastic']:.3g} · potential "
-                f"{d['potential']:.3g} · total **{d['energy']:.4g}**")
+        frames = (f"frames/s: **{d['frames_per_s']:.1f}**, frame time {d['frame_ms']:.2f} ms" if d["frames_per_s"]
+                  else "frames/s: 0 (nothing moved)")
+        lines = [f"t = **{d['sim_time']:.2f} s** · {d['steps']:,} steps of {d['dt']:g} s",
+                 f"steps/s: **{d['steps_per_s']:,.0f}** · {pace}", frames,
+                 f"contacts: **{d['contacts']}** · grabs: {d['n_grabs']}",
+                 f"energy [J]: kinetic {d['kinetic']:.3g} · elastic {d['elastic']:.3g} · potential "
+                 f"{d['potential']:.3g} · total **{d['energy']:.4g}**"]
         if d["error"]:
-            text += f"  \n**{d['error']}**"
+            lines.append(f"**{d['error']}**")
+        text = "  \n".join(lines)
         return text
 
     def _update_stats(self) -> None:
