@@ -143,7 +143,7 @@ def test_a_click_pokes_a_body(session):
 
 
 def test_server_shuts_down_cleanly(session):
-    viewer, page, _ = session
+    viewer, _, _ = session
     port = viewer.server.get_port()
     threads = list(viewer._threads)
     t0 = time.monotonic()

@@ -88,13 +88,13 @@ def test_the_grabbed_point_is_the_picked_one_and_moves_with_the_body():
     local = R.T @ (p - c.scene.positions[0])
     assert np.linalg.norm(local - g.local) < 0.01 * c.size             # same body-frame point, up to deformation
     assert np.linalg.norm(p - (hit.position + [0.25, 0.0, -0.15])) < 0.02   # and it is the point that was pulled there
-    pts, tgt = c.frame().grabs[0]
+    pts, _ = c.frame().grabs[0]
     np.testing.assert_allclose(pts, p, atol=1e-5)
 
 
 def test_release_throws_the_body():
     c = controller(gravity=False, ground=False, position=(0, 0, 0))
-    hit, g = grab_top(c)
+    hit, _ = grab_top(c)
     u = np.array([1.0, 0.0, 0.5])                          # the pointer moves at 1.1 m/s
     pointer = hit.position.copy()
     for _ in range(40):                                    # 0.8 s of dragging, pointer events every 20 ms

@@ -10,8 +10,8 @@ import urllib.request
 
 import numpy as np
 import pytest
-
 import viser.transforms as tf
+
 from modaldef.viewer.scene_controller import SceneController
 from modaldef.viewer.scene_server import SceneViewer, rotation_to
 
@@ -148,3 +148,15 @@ def test_rotation_to():
     for n in ([0, 0, 1], [0, 0, -1], [1, 0, 0], [0.3, -0.2, 0.9]):
         R = tf.SO3(rotation_to(n)).as_matrix()
         np.testing.assert_allclose(R[:, 2], np.array(n) / np.linalg.norm(n), atol=1e-12)
+
+
+def test_exposed_host_warns(scene_file):
+    import warnings
+
+    from modaldef.errors import ModaldefWarning
+
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        v = SceneViewer(SceneController.from_toml(scene_file), host="0.0.0.0", port=0).start()
+        v.stop()
+    assert any(issubclass(x.category, ModaldefWarning) and "anyone" in str(x.message) for x in w)

@@ -120,10 +120,9 @@ def _precompute_options_given(args) -> list[str]:
 
 def serve_scene(source: str, args) -> int:
     """Run the scene file `source` live in the browser until Ctrl-C (or --duration); prints the URL."""
+    from ..scene.toml import read_scene
     from ..viewer.scene_controller import SceneController
     from ..viewer.scene_server import SceneViewer
-
-    from ..scene.toml import read_scene
 
     given = _precompute_options_given(args)
     if given:

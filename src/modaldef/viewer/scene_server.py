@@ -399,8 +399,8 @@ class SceneViewer:
         lines = [f"t = **{d['sim_time']:.2f} s** · {d['steps']:,} steps of {d['dt']:g} s",
                  f"steps/s: **{d['steps_per_s']:,.0f}** · {pace}", frames,
                  f"contacts: **{d['contacts']}** · grabs: {d['n_grabs']}",
-                 f"energy [J]: kinetic {d['kinetic']:.3g} · elastic {d['elastic']:.3g} · potential "
-                 f"{d['potential']:.3g} · total **{d['energy']:.4g}**"]
+                 (f"energy [J]: kinetic {d['kinetic']:.3g} · elastic {d['elastic']:.3g} · potential "
+                  f"{d['potential']:.3g} · total **{d['energy']:.4g}**")]
         if d["error"]:
             lines.append(f"**{d['error']}**")
         text = "  \n".join(lines)
