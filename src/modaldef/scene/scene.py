@@ -120,6 +120,7 @@ class Scene:
         self.info = None
         self.n_steps = 0
         self._loads = None
+        self._held: dict = {}   # hold_force() loads by key: (body, force, torque, modal load)
         assert B == len(spec["body"])
 
     # ---- construction ------------------------------------------------------------------
@@ -173,25 +174,10 @@ class Scene:
             self.n_steps += 1
 
     def apply_force(self, body: int, force, point=None):
-        """Hold a world force [N] at a world point (default the centre of mass) on `body` from now on
-        (call again with zeros to remove it); it drives the rigid part and the modes (paper eq. 21)."""
-        B = self.bodies.n_bodies
-        F, tau, g = self._loads if self._loads is not None else (np.zeros((B, 3)), np.zeros((B, 3)),
-                                                                 np.zeros(self.state.modal.shape[1]))
-        f = np.asarray(force, float)
-        F = F.copy()
-        tau = tau.copy()
-        g = g.copy()
-        F[body] += f
-        if point is not None:
-            R = quat.to_matrix(self.state.orientation[body])
-            p_l = R.T @ (np.asarray(point, float) - self.state.position[body])
-            body_obj = self.bodies.bodies[body]
-            # modal load at the nearest render vertex
-            v = int(np.argmin(np.linalg.norm(self._geom.verts[body] - point, axis=1)))
-            tau[body] += np.cross(R @ p_l, f)
-            g[self.bodies.modes_of(body)] += body_obj.point_basis[v].T @ (R.T @ f)
-        self._loads = (F, tau, g)
+        """Hold a world force [N] at a world point (default the centre of mass) on `body` from now on,
+        replacing the force this method held on that body before (zeros remove it); it drives the
+        rigid part and the modes (paper eq. 21).  hold_force() keeps several named loads."""
+        self.hold_force(("apply_force", int(body)), body, force, point)
 
     # ---- state as arrays ---------------------------------------------------------------
     @property
@@ -313,7 +299,7 @@ class Scene:
     def hold_force(self, key, body: int, force, point=None, torque=None, vertices=None, weights=None) -> None:
         """Hold a world force [N] at a world point (default the centre of mass), plus an optional
         world torque [N m], on `body` under the name `key`, replacing whatever `key` held before;
-        loads of other keys and of apply_force() are kept.  The force's modal load is taken at the
+        loads of other keys are kept.  The force's modal load is taken at the
         render vertices `vertices` (ids) with `weights` (e.g. a face and its barycentric weights),
         by default at the render vertex nearest `point`.  release_force(key) removes it."""
         body = int(body)
@@ -333,22 +319,20 @@ class Scene:
                 weights = [1.0]
             w = np.ones(len(vertices)) if weights is None else np.asarray(weights, float)
             g = np.einsum("k,kij->ij", w, basis[np.asarray(vertices, np.int64)]).T @ (R.T @ f)
-        held = self.__dict__.setdefault("_held", {})
-        held[key] = (body, f, t, g)
+        self._held[key] = (body, f, t, g)
         self._add_held(body, f, t, g, 1.0)
 
     def release_force(self, key) -> bool:
         """Remove the load held under `key` by hold_force(); False when there is none."""
-        held = self.__dict__.get("_held", {})
-        if key not in held:
+        if key not in self._held:
             return False
-        self._add_held(*held.pop(key), -1.0)
+        self._add_held(*self._held.pop(key), -1.0)
         return True
 
     @property
     def held_forces(self) -> dict:
         """{key: (body, world force (3,), world torque about the centre of mass (3,))} of hold_force()."""
-        return {k: (b, f.copy(), t.copy()) for k, (b, f, t, _) in self.__dict__.get("_held", {}).items()}
+        return {k: (b, f.copy(), t.copy()) for k, (b, f, t, _) in self._held.items()}
 
     def _add_held(self, body, f, t, g, sign):
         B = self.bodies.n_bodies
