@@ -16,10 +16,9 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
-import scipy.sparse as sp
 
 from . import __version__
-from .eigen.solve import Analysis, solve_modes
+from .eigen.solve import solve_modes
 from .errors import OptionError
 from .fem.assemble import assemble_mass, assemble_stiffness, pair_pattern, reduce_dofs
 from .fem.element import MASS_RULES
@@ -119,15 +118,6 @@ def _check_options(o: dict) -> None:
         raise OptionError(f"--max-tets must be at least 10, got {o['max_tets']}")
     if o["tet_size"] is not None and not (o["tet_size"] > 0):
         raise OptionError(f"--tet-size must be > 0, got {o['tet_size']}")
-
-
-def _dof_pattern(pat, free_dofs: np.ndarray | None) -> sp.csc_matrix:
-    """The DOF sparsity of K and M (full 3x3 blocks per node pair), fixed DOFs removed."""
-    n = 3 * pat.n_nodes
-    A = sp.bsr_matrix((np.ones((len(pat.indices), 3, 3)), pat.indices, pat.indptr), shape=(n, n)).tocsr()
-    if free_dofs is not None:
-        A = reduce_dofs(A, free_dofs)
-    return A.tocsc()
 
 
 def _carry_tet_data(src: TetMesh, lat: TetMesh) -> TetMesh:
@@ -245,30 +235,24 @@ def precompute(source, *, young: float = DEFAULTS["young"], poisson: float = DEF
         components = node_components(tets, len(nodes))
         check_anchored(components, fixed, tets)
 
-    n_dof = 3 * len(nodes)
-    free_dofs = None
-    if fixed.size:
-        is_free = np.ones(n_dof, bool)
-        is_free[(3 * fixed[:, None] + np.arange(3)).ravel()] = False
-        free_dofs = np.where(is_free)[0]
-
     with prog.stage("assemble K, M"):
         pat = pair_pattern(tets, len(nodes))
-        # The sparse Cholesky's symbolic analysis needs only the pattern: it runs in a thread
-        # while the element matrices are computed.
-        analysis = Analysis.start(_dof_pattern(pat, free_dofs))
         K = assemble_stiffness(nodes, tets, mats.young, mats.poisson, pat)
         M = assemble_mass(nodes, tets, mats.density, opts["mass"], pat)
 
     with prog.stage("eigen-decomposition"):
-        if free_dofs is not None:
+        n_dof = 3 * len(nodes)
+        if fixed.size:
+            is_free = np.ones(n_dof, bool)
+            is_free[(3 * fixed[:, None] + np.arange(3)).ravel()] = False
+            free_dofs = np.where(is_free)[0]
             R = np.zeros((n_dof, 0))
             n_avail = len(free_dofs)
             if opts["modes"] > n_avail:
                 raise OptionError(f"asked for {opts['modes']} modes but the mesh has only {n_avail} free DOFs; "
                                   "ask for fewer (--modes) or use a finer mesh")
             res = solve_modes(reduce_dofs(K, free_dofs), reduce_dofs(M, free_dofs), opts["modes"],
-                              analysis=analysis, progress=prog.update)
+                              progress=prog.update)
             W = np.zeros((n_dof, res.vectors.shape[1]))
             W[free_dofs] = res.vectors
         else:
@@ -277,7 +261,7 @@ def precompute(source, *, young: float = DEFAULTS["young"], poisson: float = DEF
             if opts["modes"] > n_avail:
                 raise OptionError(f"asked for {opts['modes']} modes but the free body has only {n_avail} elastic "
                                   "DOFs; ask for fewer (--modes) or use a finer mesh")
-            res = solve_modes(K, M, opts["modes"], rigid_basis=R, analysis=analysis, progress=prog.update)
+            res = solve_modes(K, M, opts["modes"], rigid_basis=R, progress=prog.update)
             W = res.vectors
         lam = res.eigenvalues
 

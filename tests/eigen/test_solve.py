@@ -263,26 +263,3 @@ def test_orderings_agree_and_unknown_ordering_is_refused():
         np.testing.assert_allclose(x, X["default"], rtol=1e-9, atol=1e-12 * np.abs(x).max())
     with pytest.raises(OptionError, match="unknown ordering 'fastest'"):
         factorize(A, ordering="fastest")
-
-
-def test_symbolic_analysis_made_beforehand_gives_the_same_modes():
-    # The pipeline analyses the pattern (full 3x3 blocks, a superset of K's and M's) in a thread
-    # while K and M are assembled; the factor through it must give the same answers, also when
-    # sigma is moved and the same analysis is factored again.
-    import scipy.sparse as sp
-
-    from modaldef.eigen.solve import Analysis, factorize
-
-    dims = (4.0, 0.1, 0.1, 40, 1, 1)
-    K, M, _, _ = _problem(*dims, True)
-    lam_ref, _ = _dense(*dims, True)
-    pattern = (abs(K) + abs(M) + sp.eye(K.shape[0])).tocsc()
-    res = solve_modes(K, M, 8, block_size=4, analysis=Analysis(pattern))
-    assert res.info["n_factorizations"] >= 2 and res.info["converged"]
-    np.testing.assert_allclose(res.eigenvalues, lam_ref[:8], rtol=1e-8)
-    A = K + 3.0 * M
-    B = np.random.default_rng(2).standard_normal((K.shape[0], 2))
-    x = factorize(A, analysis=Analysis(pattern))[0](B)
-    assert np.abs(A @ x - B).max() <= 1e-10 * np.abs(B).max()
-    with pytest.raises(OptionError, match="pattern"):
-        factorize(A[:-3, :-3], analysis=Analysis(pattern))

@@ -66,51 +66,6 @@ class _NotPositiveDefinite(Exception):
     pass
 
 
-class Analysis:
-    """CHOLMOD's symbolic analysis (fill-reducing ordering, elimination tree, supernodes) of a
-    sparsity pattern, run in a background thread: it needs only the pattern, so it can overlap the
-    numeric assembly of K and M (CHOLMOD releases the GIL).  Pass it to :func:`solve_modes` /
-    :func:`factorize` for a matrix whose pattern is contained in this one.
-
-    pattern: (n, n) sparse; only its nonzero structure is used.  Measured on the 200k-tet box:
-    0.5 s of the factorization taken off the critical path.
-    """
-
-    def __init__(self, pattern: sp.spmatrix, ordering: str = ORDERING):
-        from concurrent.futures import ThreadPoolExecutor
-
-        if ordering not in ORDERINGS:
-            raise OptionError(f"unknown ordering {ordering!r}; use one of {', '.join(ORDERINGS)}")
-        self.shape = pattern.shape
-        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="cholmod-analyze")
-        self._future = self._pool.submit(self._run, sp.csc_matrix(pattern, dtype=np.float64), ordering)
-        self._pool.shutdown(wait=False)
-
-    @staticmethod
-    def _run(A: sp.csc_matrix, ordering: str):
-        from sksparse.cholmod import CholmodError, analyze
-
-        try:
-            return analyze(A, mode="supernodal", ordering_method=ordering)
-        except CholmodError:
-            return analyze(A, mode="supernodal")  # CHOLMOD without METIS: its default ordering
-
-    def factor(self, A: sp.csc_matrix):
-        """Numeric factorization of A (pattern within the analysed one): the CHOLMOD Factor."""
-        f = self._future.result()
-        f.cholesky_inplace(A)
-        return f
-
-    @classmethod
-    def start(cls, pattern: sp.spmatrix, ordering: str = ORDERING) -> "Analysis | None":
-        """An Analysis if scikit-sparse is installed (None otherwise: factorize falls back)."""
-        try:
-            import sksparse.cholmod  # noqa: F401
-        except ImportError:
-            return None
-        return cls(pattern, ordering)
-
-
 def _superlu(A: sp.csc_matrix):
     # Symmetric mode with diagonal pivots: the LDU of an SPD matrix, with less fill than the
     # default; all-positive pivots without row swaps prove A positive definite (inertia).
@@ -121,15 +76,13 @@ def _superlu(A: sp.csc_matrix):
     return lu.solve
 
 
-def factorize(A: sp.spmatrix, backend: str = "auto", ordering: str = ORDERING, analysis: Analysis | None = None):
+def factorize(A: sp.spmatrix, backend: str = "auto", ordering: str = ORDERING):
     """Return (solve, backend_name): solve(B) = A^-1 B for SPD A (n, n), B (n,) or (n, b).
 
     backend: 'cholmod' (supernodal, scikit-sparse), 'superlu' (scipy, slower) or 'auto'
     (CHOLMOD if installed, else SuperLU with a warning).  ordering: CHOLMOD's fill-reducing
     ordering ('nesdis', 'metis', 'amd', 'default', ...; CHOLMOD's default is used if the
-    library was built without METIS).  analysis: a symbolic :class:`Analysis` of A's pattern
-    (or a superset of it) made beforehand, for CHOLMOD.  Raises OptionError if A is not positive
-    definite.
+    library was built without METIS).  Raises OptionError if A is not positive definite.
     """
     A = sp.csc_matrix(A, dtype=np.float64)
     if backend not in ("auto", "cholmod", "superlu"):
@@ -150,21 +103,16 @@ def factorize(A: sp.spmatrix, backend: str = "auto", ordering: str = ORDERING, a
     try:
         if cholesky is None:
             return _superlu(A), "superlu"
-        if analysis is not None and analysis.shape != A.shape:
-            raise OptionError(f"the symbolic analysis is of a {analysis.shape} pattern, the matrix is {A.shape}")
         try:
-            if analysis is not None:
-                f = analysis.factor(A)
-            else:
-                try:
-                    f = cholesky(A, mode="supernodal", ordering_method=ordering)
-                except CholmodNotPositiveDefiniteError:
+            try:
+                f = cholesky(A, mode="supernodal", ordering_method=ordering)
+            except CholmodNotPositiveDefiniteError:
+                raise
+            except CholmodError:
+                if ordering == "default":
                     raise
-                except CholmodError:
-                    if ordering == "default":
-                        raise
-                    # CHOLMOD built without METIS (no nested dissection): its default ordering.
-                    f = cholesky(A, mode="supernodal")
+                # CHOLMOD built without METIS (no nested dissection): its default ordering.
+                f = cholesky(A, mode="supernodal")
         except CholmodNotPositiveDefiniteError:
             raise _NotPositiveDefinite from None
         return f, "cholmod"
@@ -225,7 +173,7 @@ def _validate(K, M, n_modes, rigid_basis):
 
 def solve_modes(K: sp.spmatrix, M: sp.spmatrix, n_modes: int, *, rigid_basis: np.ndarray | None = None,
                 sigma: float | None = None, tol: float = 1e-10, block_size: int | None = None,
-                max_basis: int | None = None, backend: str = "auto", analysis: Analysis | None = None,
+                max_basis: int | None = None, backend: str = "auto",
                 progress: Callable[[float, str], None] | None = None, seed: int = 0) -> EigenResult:
     """Lowest `n_modes` elastic eigenpairs of K w = lambda M w (K, M: (n, n) sparse SPD/PSD).
 
@@ -236,9 +184,7 @@ def solve_modes(K: sp.spmatrix, M: sp.spmatrix, n_modes: int, *, rigid_basis: np
     sit far below the top of the spectrum).  block_size: vectors per back-solve (default
     DEFAULT_BLOCK).  max_basis: Krylov basis size before a thick restart (memory: 2 x n x
     max_basis doubles; default max(2.5 n_modes, n_modes + 20 block_size), at most ~1 GB).  backend:
-    'auto', 'cholmod' or 'superlu'.  analysis: a symbolic :class:`Analysis` of the pattern of K
-    and M started earlier (CHOLMOD), e.g. while they were assembled.  progress(fraction,
-    message) is called now and then.
+    'auto', 'cholmod' or 'superlu'.  progress(fraction, message) is called now and then.
     seed: of the random start block (results are reproducible).
 
     Returns eigenvalues (n_modes,) ascending, vectors (n, n_modes) with V^T M V = I, residuals
@@ -279,7 +225,7 @@ def solve_modes(K: sp.spmatrix, M: sp.spmatrix, n_modes: int, *, rigid_basis: np
             t = time.perf_counter()
             for attempt in range(6):
                 try:
-                    solve, used = factorize(K - sigma * M, backend, analysis=analysis)
+                    solve, used = factorize(K - sigma * M, backend)
                     break
                 except OptionError:
                     # An automatic sigma too close to 0 for a free body (round-off makes
