@@ -10,18 +10,15 @@ below only translate viser events into controller calls.
 """
 from __future__ import annotations
 
-import contextlib
-import io
 import math
-import threading
 import time
 import warnings
 
 import numpy as np
 
-from ..errors import ModaldefError, ModaldefWarning
+from ..errors import ModaldefWarning
 from .scene_controller import POKE_SPEED, YIELD, SceneController
-from .server import LOCAL_HOSTS, _import_viser
+from .serving import ViserApp
 
 PALETTE = [(235, 150, 90), (90, 150, 235), (120, 200, 110), (230, 200, 80), (200, 110, 200), (90, 200, 200)]
 GROUND_COLOR = (205, 208, 212)
@@ -88,7 +85,7 @@ def frame_camera(scene, spec: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray,
     return eye, target, up, fov
 
 
-class SceneViewer:
+class SceneViewer(ViserApp):
     """Serve a live scene in the browser; a handle over the running viewer.
 
     controller: the SceneController (its scene is stepped by this viewer's simulation thread).
@@ -101,18 +98,11 @@ class SceneViewer:
 
     def __init__(self, controller: SceneController, *, host: str = "127.0.0.1", port: int = 8080,
                  fps: float = 60.0, title: str | None = None, shadows: bool = True, environment: bool = True):
-        if not (fps > 0 and math.isfinite(fps)):
-            raise ModaldefError(f"the frame rate must be > 0 per second, got {fps}")
-        if not 0 <= int(port) <= 65535:
-            raise ModaldefError(f"--port must be in 0..65535, got {port}")
+        self._init_serving(host, port, fps)
         self.controller = controller
         spec_title = controller.scene.spec.get("title") or ""
         self.title = title or spec_title or controller.source
-        self.host, self.port, self.fps, self.shadows = host, int(port), float(fps), bool(shadows)
-        self.environment = bool(environment)
-        self.server = None
-        self._stop = threading.Event()
-        self._threads: list[threading.Thread] = []
+        self.shadows, self.environment = bool(shadows), bool(environment)
         self.meshes: list = []
         self.grounds: list = []
         self._grab_nodes: list = []
@@ -122,61 +112,13 @@ class SceneViewer:
         self._generation = -1
         self.frames_sent = 0
 
-    # ---- lifecycle ---------------------------------------------------------------------
-    @property
-    def url(self) -> str:
-        """The address to open in a browser."""
-        if self.server is None:
-            raise RuntimeError("the viewer is not running (call start())")
-        host = self.server.get_host()
-        shown = "localhost" if host in ("127.0.0.1", "localhost") else ("[::1]" if host == "::1" else host)
-        return f"http://{shown}:{self.server.get_port()}"
+    thread_prefix = "modaldef-scene"
 
-    def start(self) -> "SceneViewer":
-        """Start the server, the simulation thread and the frame thread; returns self."""
-        viser = _import_viser()
-        if self.host not in LOCAL_HOSTS:
-            warnings.warn(f"the viewer listens on {self.host}: anyone who can reach this machine can "
-                          "connect and drive it", ModaldefWarning, stacklevel=2)
-        with contextlib.redirect_stdout(io.StringIO()):     # viser prints its own address box
-            self.server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
+    def _build(self) -> None:
         self._setup_view()
         with self.controller.lock:
             self._build_scene()
         self._build_gui()
-        self._stop.clear()
-        for name, target in (("modaldef-scene-sim", self._sim_loop), ("modaldef-scene-frames", self._frame_loop)):
-            t = threading.Thread(target=target, name=name, daemon=True)
-            t.start()
-            self._threads.append(t)
-        return self
-
-    def stop(self) -> None:
-        """Stop the loops and the server (idempotent)."""
-        self._stop.set()
-        for t in self._threads:
-            t.join(timeout=5.0)
-        self._threads.clear()
-        if self.server is not None:
-            server, self.server = self.server, None
-            with contextlib.redirect_stdout(io.StringIO()):
-                server.stop()
-
-    def __enter__(self) -> "SceneViewer":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-
-    def serve_forever(self) -> None:
-        """Block until Ctrl-C, then stop cleanly."""
-        try:
-            while not self._stop.wait(0.25):
-                pass
-        except KeyboardInterrupt:
-            pass
-        finally:
-            self.stop()
 
     # ---- loops -------------------------------------------------------------------------
     def _sim_loop(self) -> None:

@@ -10,37 +10,25 @@ callbacks below only translate viser events into controller calls.
 """
 from __future__ import annotations
 
-import contextlib
-import io
 import math
-import threading
 import time
 import warnings
 
 import numpy as np
 
-from ..errors import ModaldefError, ModaldefWarning
+from ..errors import ModaldefWarning
 from ..model import ModalModel
 from .controller import DRAG_MODES, PIN_MODIFIER, ViewerController
 from .drawing import colormap, coloured_mesh_glb, tet_edges
+from .serving import ViserApp
 
 SURFACE_COLOR = (235, 150, 90)
 TET_COLOR = (40, 90, 160)
 PIN_COLOR = (220, 30, 60)
 TARGET_COLOR = (40, 200, 90)
-LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
 
 
-def _import_viser():
-    try:
-        import viser
-    except ImportError as exc:  # pragma: no cover - viser is a core dependency
-        raise ModaldefError(f"the browser viewer needs the 'viser' package ({exc}); "
-                            "install it with `pip install viser==1.1.1`") from None
-    return viser
-
-
-class Viewer:
+class Viewer(ViserApp):
     """Serve one model in the browser; a handle over the running viewer.
 
     model: the ModalModel.  host / port: where to listen (127.0.0.1 by default; port 0 picks a
@@ -53,17 +41,11 @@ class Viewer:
 
     def __init__(self, model: ModalModel, *, host: str = "127.0.0.1", port: int = 8080, dt: float = 1e-3,
                  fps: float = 60.0, title: str = "modaldef", shadows: bool = True, ground: bool = True):
-        if not (fps > 0 and math.isfinite(fps)):
-            raise ModaldefError(f"the frame rate must be > 0 per second, got {fps}")
-        if not 0 <= int(port) <= 65535:
-            raise ModaldefError(f"--port must be in 0..65535, got {port}")
+        self._init_serving(host, port, fps)
         self.model = model
         self.controller = ViewerController(model, dt=dt)
-        self.host, self.port, self.fps, self.title = host, int(port), float(fps), title
+        self.title = title
         self.shadows, self.ground = bool(shadows), bool(ground)
-        self.server = None
-        self._stop = threading.Event()
-        self._threads: list[threading.Thread] = []
         self._edges = tet_edges(model.tets)
         self._pin_nodes: dict[int, object] = {}
         self._target_nodes: list = []
@@ -74,61 +56,9 @@ class Viewer:
         self._still_tol = 1e-5 * self.controller.size
         self.fixed_points = None
 
-    # ---- lifecycle ---------------------------------------------------------------------
-    @property
-    def url(self) -> str:
-        """The address to open in a browser."""
-        if self.server is None:
-            raise RuntimeError("the viewer is not running (call start())")
-        host = self.server.get_host()
-        shown = "localhost" if host in ("127.0.0.1", "localhost") else ("[::1]" if host == "::1" else host)
-        return f"http://{shown}:{self.server.get_port()}"
-
-    def start(self) -> "Viewer":
-        """Start the server, the simulation thread and the frame thread; returns self."""
-        viser = _import_viser()
-        if self.host not in LOCAL_HOSTS:
-            warnings.warn(f"the viewer listens on {self.host}: anyone who can reach this machine can "
-                          "connect and drive it", ModaldefWarning, stacklevel=2)
-        # viser prints its own address box; the caller prints `url` instead.
-        with contextlib.redirect_stdout(io.StringIO()):
-            self.server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
+    def _build(self) -> None:
         self._build_scene()
         self._build_gui()
-        self._stop.clear()
-        for name, target in (("modaldef-sim", self._sim_loop), ("modaldef-frames", self._frame_loop)):
-            t = threading.Thread(target=target, name=name, daemon=True)
-            t.start()
-            self._threads.append(t)
-        return self
-
-    def stop(self) -> None:
-        """Stop the loops and the server (idempotent)."""
-        self._stop.set()
-        for t in self._threads:
-            t.join(timeout=5.0)
-        self._threads.clear()
-        if self.server is not None:
-            server, self.server = self.server, None
-            # viser prints a "Server stopped" line from its thread; keep shutdown quiet.
-            with contextlib.redirect_stdout(io.StringIO()):
-                server.stop()
-
-    def __enter__(self) -> "Viewer":
-        return self.start()
-
-    def __exit__(self, *exc) -> None:
-        self.stop()
-
-    def serve_forever(self) -> None:
-        """Block until Ctrl-C, then stop cleanly."""
-        try:
-            while not self._stop.wait(0.25):
-                pass
-        except KeyboardInterrupt:
-            pass
-        finally:
-            self.stop()
 
     # ---- loops -------------------------------------------------------------------------
     def _sim_loop(self) -> None:

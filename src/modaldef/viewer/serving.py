@@ -1,0 +1,105 @@
+"""What both browser viewers share: the viser server, a simulation thread and a frame thread.
+
+A subclass sets up its fields, calls ``_init_serving`` and provides ``_build()`` (scene and GUI,
+called once the server runs), ``_sim_loop()`` and ``_frame_loop()`` (run in their own threads
+until ``_stop`` is set).
+"""
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import threading
+import warnings
+
+from ..errors import ModaldefError, ModaldefWarning
+
+LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
+
+
+def _import_viser():
+    try:
+        import viser
+    except ImportError as exc:  # pragma: no cover - viser is a core dependency
+        raise ModaldefError(f"the browser viewer needs the 'viser' package ({exc}); "
+                            "install it with `pip install viser==1.1.1`") from None
+    return viser
+
+
+class ViserApp:
+    """Lifecycle of a viewer: start() / stop() / a `with` block / serve_forever(), and its url."""
+
+    thread_prefix = "modaldef"
+
+    def _init_serving(self, host: str, port: int, fps: float) -> None:
+        if not (fps > 0 and math.isfinite(fps)):
+            raise ModaldefError(f"the frame rate must be > 0 per second, got {fps}")
+        if not 0 <= int(port) <= 65535:
+            raise ModaldefError(f"--port must be in 0..65535, got {port}")
+        self.host, self.port, self.fps = host, int(port), float(fps)
+        self.server = None
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+
+    def _build(self) -> None:
+        raise NotImplementedError
+
+    def _sim_loop(self) -> None:
+        raise NotImplementedError
+
+    def _frame_loop(self) -> None:
+        raise NotImplementedError
+
+    @property
+    def url(self) -> str:
+        """The address to open in a browser."""
+        if self.server is None:
+            raise RuntimeError("the viewer is not running (call start())")
+        host = self.server.get_host()
+        shown = "localhost" if host in ("127.0.0.1", "localhost") else ("[::1]" if host == "::1" else host)
+        return f"http://{shown}:{self.server.get_port()}"
+
+    def start(self):
+        """Start the server, the simulation thread and the frame thread; returns self."""
+        viser = _import_viser()
+        if self.host not in LOCAL_HOSTS:
+            warnings.warn(f"the viewer listens on {self.host}: anyone who can reach this machine can "
+                          "connect and drive it", ModaldefWarning, stacklevel=2)
+        # viser prints its own address box; the caller prints `url` instead.
+        with contextlib.redirect_stdout(io.StringIO()):
+            self.server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
+        self._build()
+        self._stop.clear()
+        for name, target in (("sim", self._sim_loop), ("frames", self._frame_loop)):
+            t = threading.Thread(target=target, name=f"{self.thread_prefix}-{name}", daemon=True)
+            t.start()
+            self._threads.append(t)
+        return self
+
+    def stop(self) -> None:
+        """Stop the loops and the server (idempotent)."""
+        self._stop.set()
+        for t in self._threads:
+            t.join(timeout=5.0)
+        self._threads.clear()
+        if self.server is not None:
+            server, self.server = self.server, None
+            # viser prints a "Server stopped" line from its thread; keep shutdown quiet.
+            with contextlib.redirect_stdout(io.StringIO()):
+                server.stop()
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def serve_forever(self) -> None:
+        """Block until Ctrl-C, then stop cleanly."""
+        try:
+            while not self._stop.wait(0.25):
+                pass
+        except KeyboardInterrupt:
+            pass
+        finally:
+            self.stop()
