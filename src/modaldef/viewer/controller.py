@@ -76,6 +76,32 @@ class Stats:
     _win_sim: float = 0.0
     _win_frames: int = 0
 
+    def add_steps(self, n: int, dt: float) -> None:
+        self._win_steps += n
+        self._win_sim += n * dt
+
+    def add_frame(self, seconds: float) -> None:
+        """A frame went out; it took `seconds` to build and queue."""
+        self._win_frames += 1
+        self.frame_ms = 0.9 * self.frame_ms + 0.1 * 1e3 * seconds if self.frame_ms else 1e3 * seconds
+
+    def roll(self) -> bool:
+        """After half a second, turn the window's counts into rates and start a new one (True)."""
+        now = time.perf_counter()
+        span = now - self._win_t
+        if span < 0.5:
+            return False
+        self.steps_per_s = self._win_steps / span
+        self.real_time_factor = self._win_sim / span
+        self.frames_per_s = self._win_frames / span
+        self.restart(now)
+        return True
+
+    def restart(self, now: float | None = None) -> None:
+        """A new window (after a change of pace: pause, time scale, reset)."""
+        self._win_t = time.perf_counter() if now is None else now
+        self._win_steps, self._win_sim, self._win_frames = 0, 0.0, 0
+
 
 class ViewerController:
     """Interaction logic over one model.
@@ -353,23 +379,14 @@ class ViewerController:
                     self._step(n)
                     self._debt -= n * self.dt
                     self._changed()
-            st._win_steps += n
-            st._win_sim += n * self.dt
-        now = time.perf_counter()
-        span = now - st._win_t
-        if span >= 0.5:
-            st.steps_per_s = st._win_steps / span
-            st.real_time_factor = st._win_sim / span
-            st.frames_per_s = st._win_frames / span
+            st.add_steps(n, self.dt)
+        if st.roll():
             st.energy = self.sim.energy()
-            st._win_t, st._win_steps, st._win_sim, st._win_frames = now, 0, 0.0, 0
         return n
 
     def note_frame(self, seconds: float) -> None:
         """Record that a frame went out and took `seconds` to build and queue."""
-        st = self.stats
-        st._win_frames += 1
-        st.frame_ms = 0.9 * st.frame_ms + 0.1 * 1e3 * seconds if st.frame_ms else 1e3 * seconds
+        self.stats.add_frame(seconds)
 
     # ---- parameters --------------------------------------------------------------------
     def _apply_params(self) -> None:

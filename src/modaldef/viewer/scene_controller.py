@@ -25,6 +25,7 @@ import numpy as np
 
 from ..errors import OptionError
 from ..rigid import quaternion as quat
+from .controller import Stats
 from .picking import SurfacePoint, nearest_surface_point, ray_triangles, vertex_faces
 
 GRAB_HZ = 3.0          # [Hz] natural frequency of a grabbed body on the grab spring
@@ -79,20 +80,6 @@ class SceneFrame:
     sim_time: float
     serial: int                              # increases whenever the drawn state changed
     generation: int                          # increases on every reset (a new scene)
-
-
-@dataclass
-class Stats:
-    """Live figures of the last window of about half a second."""
-
-    steps_per_s: float = 0.0
-    real_time_factor: float = 0.0            # simulated seconds per wall second
-    frames_per_s: float = 0.0
-    frame_ms: float = 0.0
-    _win_t: float = field(default_factory=time.perf_counter)
-    _win_steps: int = 0
-    _win_sim: float = 0.0
-    _win_frames: int = 0
 
 
 class SceneController:
@@ -421,16 +408,8 @@ class SceneController:
         with self.lock:
             if taken < due and self.generation == gen:
                 self._debt = self._debt % self.dt        # behind: drop the whole steps left, do not pile up
-            st = self.stats
-            st._win_steps += taken
-            st._win_sim += taken * self.dt
-            now = time.perf_counter()
-            span = now - st._win_t
-            if span >= 0.5:
-                st.steps_per_s = st._win_steps / span
-                st.real_time_factor = st._win_sim / span
-                st.frames_per_s = st._win_frames / span
-                st._win_t, st._win_steps, st._win_sim, st._win_frames = now, 0, 0.0, 0
+            self.stats.add_steps(taken, self.dt)
+            self.stats.roll()
         return taken
 
     _step_cost = 0.0
@@ -443,14 +422,11 @@ class SceneController:
 
     def _restart_stats(self) -> None:
         """Start a new stats window (after a change of pace: pause, time scale, reset)."""
-        st = self.stats
-        st._win_t, st._win_steps, st._win_sim, st._win_frames = time.perf_counter(), 0, 0.0, 0
+        self.stats.restart()
 
     def note_frame(self, seconds: float) -> None:
         """Record that a frame went out and took `seconds` to build and send."""
-        st = self.stats
-        st._win_frames += 1
-        st.frame_ms = 0.9 * st.frame_ms + 0.1 * 1e3 * seconds if st.frame_ms else 1e3 * seconds
+        self.stats.add_frame(seconds)
 
     # ---- transport and parameters ------------------------------------------------------
     def set_paused(self, paused: bool) -> None:
