@@ -26,3 +26,32 @@ def test_head_on_collision_conserves_momentum_and_separates():
     # they bounced apart: relative velocity reversed, and no overlap at the end
     assert sc.velocities[1, 0] - sc.velocities[0, 0] > 0
     assert sc.positions[1, 0] - sc.positions[0, 0] > 0.2
+
+
+def _total_energy(sc):
+    e = sc.energies()
+    return float(e["kinetic"].sum() + e["elastic"].sum())
+
+
+def test_head_on_collision_adds_no_energy():
+    # frictionless, no gravity, undamped modes: the impulses at the contact points only take energy
+    # out (inelastic), the held forces keep the points where they are (no work) and penetrations are
+    # moved out by a position projection (no velocity); pushing them out with held forces instead
+    # gave the bodies the push's separating speed, +0.57 J of 11 J over this collision
+    bodies = [box([-0.16, 0.0, 0.0], velocity=[1.5, 0, 0], friction=0.0, damping=[0.0, 0.0]),
+              box([0.16, 0.03, 0.02], velocity=[-1.0, 0, 0], friction=0.0, damping=[0.0, 0.0], density=500)]
+    sc = Scene.from_dict(scene(bodies, ground=False, gravity=[0, 0, 0]))
+    E0 = _total_energy(sc)
+    lowest, rise, touched = E0, 0.0, 0
+    for _ in range(250):
+        sc.step()
+        touched = max(touched, sc.contact_count)
+        E = _total_energy(sc)
+        rise = max(rise, E - lowest)
+        lowest = min(lowest, E)
+    assert touched > 0
+    assert rise <= 1e-9 * E0, rise                   # round-off: nothing rises above the lowest so far
+    assert _total_energy(sc) < E0
+    # and they separated: moving apart, out of contact
+    assert sc.velocities[1, 0] - sc.velocities[0, 0] > 0.5
+    assert sc.contact_count == 0

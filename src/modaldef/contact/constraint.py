@@ -18,9 +18,15 @@ Two stages per (sub)step, both complementarity problems solved as convex QPs (co
   (possibly large) static friction does no work; delivered as one held force, the point would creep
   by h v0/2 a step and the static friction would pump energy in and out (the mm/s jitter of a body
   resting under clamped friction).  A sliding contact keeps the held force.  When every loaded
-  contact sticks (rest), normal forces and friction are one QP (`_stick_solve`); otherwise normal
-  and friction problems alternate (staggered projections).
-Friction (contact.friction) never adds energy in either stage.
+  contact sticks (rest), normal forces and friction are one QP (`_stick_solve`), polished on its
+  active set and Newton-corrected for the rotation over the step, so the held points stay put to
+  round-off (no creep, no sinking, no work); otherwise normal and friction problems alternate
+  (staggered projections).
+- penetrations: a held contact is held at the depth it has (a force that pushed it out would
+  leave the bodies the separating speed of the push: energy from nothing); depths beyond a slop
+  are moved out at the start of the step by a position projection of the rigid frames that
+  changes no velocity (`project_penetrations`).
+Friction (contact.friction) never adds energy in either stage, and neither does contact.
 """
 from __future__ import annotations
 
@@ -146,6 +152,55 @@ def _solve(lo, up, fric, mu, Kn, cn, Kt, ct, Knt, Ktn, friction_model: str, solv
     return lam_n, lam_t
 
 
+def project_penetrations(bodies, state, contacts, joint_rows, solver, slop: float):
+    """`state` with penetrations deeper than `slop` [m] moved out (to 0.9 slop deep) by a position
+    projection: pseudo-impulses p >= 0 on the normal rows (joints kept, to first order) move the
+    rigid frames only (dx = F / m, a world rotation by I_w^-1 tau), with no change to any velocity,
+    momentum or modal coordinate.  Pushing a penetration out with held forces would leave the
+    bodies the separating speed of the push (kinetic energy from nothing, every step a
+    penetration is corrected); the projection adds none (a change of gravitational energy aside),
+    so contact never adds energy.  The pseudo-impulses solve the complementarity problem
+    gap + K_r p >= -0.9 slop, p >= 0, p (gap + K_r p + 0.9 slop) = 0 of the rigid response K_r (a
+    small compliance so that contacts outnumbering the freedoms share), one per independent
+    part.  Returns (state, whether it moved)."""
+    m = len(contacts)
+    if m == 0 or not np.any(contacts.gap < -slop):
+        return state, False
+    prob = problem(contacts, joint_rows)
+    nn = prob.n_normal
+    normal = prob.cache.get("normal_rows")
+    if normal is None:
+        normal = prob.rows.take(np.arange(nn))
+        prob.cache["normal_rows"] = normal
+    gap = row_values(bodies, state, normal)
+    deep = gap[:m] < -slop
+    if not np.any(deep):
+        return state, False
+    lin = linearize(bodies, state, normal)
+    K = response(bodies, lin, 1.0, 1.0, 0.0)
+    p = np.zeros(nn)
+    target = np.zeros(nn)
+    target[:m] = -0.9 * slop
+    c = gap - target
+    c[m:] = gap[m:]                                  # joints: keep their (zero) separation
+    for nc, _ in prob.parts:
+        if not np.any(deep[nc[nc < m]]):
+            continue
+        Kp = K[np.ix_(nc, nc)]
+        Kp = Kp + 1e-6 * float(np.max(np.diag(Kp))) * np.eye(len(nc))
+        p[nc] = solver(Kp, c[nc], normal.lower[nc], normal.upper[nc])
+    F, tau, _ = generalized(bodies, lin, p, state.modal.shape[1])
+    if not np.any(F) and not np.any(tau):
+        return state, False
+    from ..rigid import quaternion as quat
+
+    out = state.copy()
+    out.position += F / bodies.mass[:, None]
+    rot = np.einsum("bij,bj->bi", lin.Iw, tau)
+    out.orientation = quat.normalize(quat.multiply(quat.from_rotation_vector(rot), state.orientation))
+    return out, True
+
+
 def velocity_stage(bodies, state, contacts, joint_rows, friction_model: str, solver,
                    approach_tol: float):
     """Impulses at contacts that approach faster than approach_tol [m/s] and at joints.
@@ -211,10 +266,12 @@ def _stick_solve(Kp, Ki, K1, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_
     Sticking is linear: the impulse that stops each loaded contact's start slip, then one QP for the
     normal forces (gap_end >= 0) and the held friction (the points do not move over the step)
     together, each contact's friction inside a polygon inscribed in its Coulomb disk (linear in
-    its normal force).  When no friction ends on its polygon, the solution is the sticking one
-    exactly (an unloaded contact may be lifted by at most mu times its slip: checked against
-    gap_tol, as is a contact that reaches its polygon and slips); otherwise None, and the staggered
-    iterations take over.  This is the resting case."""
+    its normal force; the polygon bounds the step's whole friction, start impulse included).  When
+    no friction ends on its polygon, the solution is the sticking one exactly (an unloaded contact
+    may be lifted by at most mu times its slip: checked against gap_tol, as is a contact that
+    reaches its polygon and slips); otherwise None, and the staggered iterations take over.  This
+    is the resting case.  Both QPs are polished on their final active set (lcp.daqp_solver), so the
+    held points stay put to round-off: no creep, no sinking."""
     nn, mf = len(e), len(fric)
     n = nn + 2 * mf
     P = fr.polygon(n_facets)
@@ -227,7 +284,8 @@ def _stick_solve(Kp, Ki, K1, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_
     A[r, np.asarray(fric)[ci]] = -np.repeat(mu, n_facets) * shrink
     inf = np.full(2 * mf, np.inf)
     # statically indeterminate contacts (more rows than freedoms): a small compliance picks the
-    # least-norm forces, spread over the contacts rather than at the corners of their cones
+    # least-norm forces, spread over the contacts rather than at the corners of their cones (its
+    # own displacement, eps lam, is polished away: it would be a creep and a sinking every step)
     Kreg = Kp + reg * float(np.max(np.diag(Kp))) * np.eye(n)
     # contacts carrying less than the solver's tolerance are unloaded (no friction)
     S = lam_n[fric] > 1e-7 * max(float(np.max(np.abs(lam_n))), 1e-300)
@@ -250,7 +308,7 @@ def _stick_solve(Kp, Ki, K1, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_
             first = False
             sel = np.concatenate([np.arange(nn), nn + rt])
             lam = solver(Kreg[np.ix_(sel, sel)], c[sel], np.concatenate([lo, -inf[:len(rt)]]),
-                         np.concatenate([up, inf[:len(rt)]]))
+                         np.concatenate([up, inf[:len(rt)]]), polish=Kp[np.ix_(sel, sel)])
             new_n = lam[:nn]
             held = np.zeros(2 * mf)
             held[rt] = lam[nn:]
@@ -261,7 +319,10 @@ def _stick_solve(Kp, Ki, K1, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_
                     (np.hypot(held[:mf], held[mf:]) < budget * (1 - 1e-6))[idx]
                     & (np.hypot(tot[:mf], tot[mf:]) <= h * budget)[idx]):
                 return new_n, held, imp
-        lam = solver(Kreg, c, np.concatenate([lo, -inf]), np.concatenate([up, inf]), A, np.zeros(len(A)))
+        # the polygon bounds the step's whole friction, the start impulse included:
+        # P . (held + imp / h) <= mu cos(pi / n) f_n
+        b = -(np.tile(P[:, 0], mf) * imp[ci] + np.tile(P[:, 1], mf) * imp[mf + ci]) / h
+        lam = solver(Kreg, c, np.concatenate([lo, -inf]), np.concatenate([up, inf]), A, b, polish=Kp)
         new_n, held = lam[:nn], lam[nn:]
         loaded = new_n[fric] > 1e-7 * max(float(np.max(np.abs(new_n))), 1e-300)
         budget = np.where(loaded, mu * np.maximum(new_n[fric], 0.0), 0.0)
@@ -273,12 +334,11 @@ def _stick_solve(Kp, Ki, K1, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_
     # a contact whose friction ends on its polygon may slip; the relaxation then lifts it by mu
     # times its slip over the step: within gap_tol that is round-off, beyond it the sticking
     # assumption fails (it is sliding)
-    slip = Kreg[nn:] @ lam + c[nn:]
+    slip = Kp[nn:] @ lam + c[nn:]
     lift = mu * np.hypot(slip[:mf], slip[mf:])
     tot = imp + h * held
     # (a friction at a polygon corner is on the disk: the start impulse may take it a hair past)
-    fits = (np.hypot(tot[:mf], tot[mf:]) <= h * budget * (1 + 1e-3)) & \
-        (np.hypot(imp[:mf], imp[mf:]) <= h * budget * (1 + 1e-9))
+    fits = np.hypot(tot[:mf], tot[mf:]) <= h * budget * (1 + 1e-3)
     ok = np.where(loaded, fits, True) & (lift <= gap_tol)
     if not np.all(ok):
         return None
@@ -287,18 +347,24 @@ def _stick_solve(Kp, Ki, K1, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_
 
 
 def _held(Kp, Kv, Ki, K1, e, v0, vt, dx, lo, up, fric, mu, h, friction_model, solver, gap_tol, iters):
-    """(normal forces, held friction, friction impulses) of one part of the force stage: its
-    matrices over [normals, t1, t2], e its end gaps, v0 / vt / dx the free slip at the start, at the
-    end and over the step; fric the normal row of each friction contact (see force_stage)."""
+    """(normal forces, held friction, start impulses over all rows) of one part of the force stage:
+    its matrices over [normals, t1, t2], e its end gaps, v0 the start velocities of all its rows,
+    vt / dx the free slip at the end and over the step; fric the normal row of each friction
+    contact (see force_stage)."""
     nn, mf = len(e), len(fric)
     Knn = Kp[:nn, :nn]
     lam_n = solver(Knn, e, lo, up)
     lam_t = np.zeros(2 * mf)
     imp_t = np.zeros(2 * mf)
     K1t = K1[nn:, nn:]
+    v0 = v0[nn:]
     stuck = _stick_solve(Kp, Ki, K1t, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_tol)
     if stuck is not None:
-        return stuck
+        new_n, held, imp = stuck
+        loaded = new_n[fric] > 1e-7 * max(float(np.max(np.abs(new_n))), 1e-300)
+        li = np.nonzero(loaded)[0]
+        held_rows = np.concatenate([np.asarray(fric)[li], nn + li, nn + mf + li])
+        return new_n, held, np.concatenate([np.zeros(nn), imp]), held_rows
     Kvt, Kvtn = Kv[nn:, nn:], Kv[nn:, :nn]
     Kpt, Kptn, Kpnt = Kp[nn:, nn:], Kp[nn:, :nn], Kp[:nn, nn:]
     Kitt, Kint = Ki[nn:, nn:], Ki[:nn, nn:]
@@ -322,11 +388,12 @@ def _held(Kp, Kv, Ki, K1, e, v0, vt, dx, lo, up, fric, mu, h, friction_model, so
         if change <= 1e-4 * scale or (it > 1 and change >= last_change):
             break
         last_change = change
-    return lam_n, lam_t, imp_t
+    return lam_n, lam_t, np.concatenate([np.zeros(nn), imp_t]), None
 
 
 def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows, friction_model: str,
-                solver, inertial: bool = False, iters: int = 12, gap_tol: float = np.inf, slop: float = 0.0):
+                solver, inertial: bool = False, iters: int = 12, gap_tol: float = np.inf, slop: float = 0.0,
+                settle: float = 0.0):
     """Held contact and joint forces over the next h [s], and friction impulses at its start (see
     the module docstring).
 
@@ -362,10 +429,17 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
     m = prob.n_contacts
     at0, at1 = row_values(bodies, state, rows), row_values(bodies, free, rows)   # all rows at once
     # a penetration left by the last step that is shallower than `slop` is held, not pushed out
-    # (pushing it out lifts the body: energy from nothing at rest); deeper ones go back to -slop
+    # (pushing it out lifts the body: energy from nothing at rest); deeper ones go back to -slop.
+    # A held depth is taken `settle` deeper than measured: the measured gaps carry the round-off of
+    # the positions, and a target that followed them exactly would let a resting body random-walk
+    # on it, up as often as down (a rise of the energy by round-off, accumulated over many steps)
     target = np.zeros(nn)
     if m and slop > 0:
         target[:m] = np.clip(at0[:m], -slop, 0.0)
+        if settle > 0:
+            # (at least four times what the Newton corrections below leave of a held point's miss)
+            settle = max(settle, 4e-11 * float(np.max(np.abs(at1 - at0), initial=0.0)))
+            target[:m] = np.minimum(target[:m], at0[:m] - settle)
     e = at1[:nn] - target
     lam = np.zeros(len(rows))                      # [normal forces, held friction]
     imp = np.zeros(len(rows))                      # friction impulses at the start (tangent rows)
@@ -374,6 +448,7 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
         slip1 = row_velocities(bodies, free, rows)                           # ... and at the end
         moved = at1 - at0                                                    # over the step
     gt = gap_tol if np.isfinite(gap_tol) else 1e-9
+    stuck, stuck_nc = [], []                       # rows held in place by each stuck part
     # the parts (bodies linked by contacts and joints) are independent problems
     for i in range(len(prob.parts)):
         sel, nc, fl, mu = prob.part(i)
@@ -383,29 +458,53 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
         if not len(fl):
             lam[nc] = solver(Kp[np.ix_(nc, nc)], e[nc], lo, up)
             continue
-        ln, lt, it = _held(Kp[P], Kv[P], Ki[P], K1[P], e[nc], slip0[sel][k:], slip1[sel][k:],
-                           moved[sel][k:], lo, up, fl, mu, h, friction_model, solver, gt, iters)
+        ln, lt, it, held_rows = _held(Kp[P], Kv[P], Ki[P], K1[P], e[nc], slip0[sel], slip1[sel][k:],
+                                      moved[sel][k:], lo, up, fl, mu, h, friction_model, solver, gt, iters)
         lam[sel] = np.concatenate([ln, lt])
-        imp[sel[k:]] = it
+        imp[sel] = it
+        if held_rows is not None:
+            stuck.append(sel[held_rows])
+            stuck_nc.append(nc)
     start = state
     if mf and np.any(imp):
         start = apply_impulse(bodies, state, lin, imp)
     end = None                         # the end state of the final forces, when it is known
     if m and np.isfinite(gap_tol):
-        Knn = Kp[:nn, :nn]
-        coupled = (Kp[:nn, nn:] @ lam[nn:] + Ki[:nn, nn:] @ imp[nn:]) if mf else np.zeros(nn)
-        for _ in range(3):
+        # Newton corrections for what the linear response misses (the rotation over the step is
+        # not linear in the torque, and it turns the displacement the forces make): the rows a
+        # stuck part holds are held to round-off (their points must not move: a miss of 1e-13 m
+        # under 10 N is work, and a resting body would gain energy), other contacts to gap_tol
+        loose_ok = np.ones(nn, bool)
+        for nc in stuck_nc:
+            loose_ok[nc] = False
+        loose_ok = loose_ok[:m]
+        tight = 1e-11 * float(np.max(np.abs(at1 - at0), initial=0.0))
+        off = np.zeros(len(rows))                     # the misses found so far
+        for it_ in range(3):
             gen = generalized(bodies, lin, lam, n_modes)
             end = advance(bodies, transitions, start, h, ext[0] + gen[0], ext[1] + gen[1], ext[2] + gen[2],
                           inertial=inertial)
-            miss = row_values(bodies, end, rows)[:nn] - target - (e + Knn @ lam[:nn] + coupled)
-            if np.max(np.abs(miss[:m])) <= gap_tol or _ == 2:
+            if it_ == 2:
                 break
-            e = e + miss
-            for i in range(len(prob.parts)):
-                nc = prob.parts[i][0]
-                if np.max(np.abs(miss[nc[nc < m]]), initial=0.0) > gap_tol:
-                    lam[nc] = solver(Knn[np.ix_(nc, nc)], (e + coupled)[nc], rows.lower[nc], rows.upper[nc])
+            model = at1 + off + Kp @ lam + (Ki @ imp if mf else 0.0)
+            miss = row_values(bodies, end, rows) - model
+            off += miss
+            again = False
+            for r_ in stuck:
+                if len(r_) and np.max(np.abs(miss[r_])) > tight:
+                    lam[r_] += np.linalg.lstsq(Kp[np.ix_(r_, r_)], -miss[r_], rcond=1e-10)[0]
+                    again = True
+            loose = loose_ok & (np.abs(miss[:m]) > gap_tol)
+            if np.any(loose):
+                coupled = (Kp[:nn, nn:] @ lam[nn:] + Ki[:nn] @ imp) if mf else np.zeros(nn)
+                en = e + off[:nn]
+                for i in range(len(prob.parts)):
+                    nc = prob.parts[i][0]
+                    if np.any(loose[nc[nc < m]]):
+                        lam[nc] = solver(Kp[np.ix_(nc, nc)], (en + coupled)[nc], rows.lower[nc], rows.upper[nc])
+                again = True
+            if not again:
+                break
     if nj:
         # Newton corrections of the joint forces for what the linear response misses (the rotation
         # over the step is not linear in the torque): the joint gap at the end goes to round-off

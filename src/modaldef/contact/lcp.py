@@ -28,8 +28,11 @@ def _daqp():
     return daqp
 
 
-def daqp_solver(K, c, lower, upper, A=None, a_upper=None) -> np.ndarray:
-    """min 1/2 x^T K x + c^T x  s.t. lower <= x <= upper (and A x <= a_upper); x (n,)."""
+def daqp_solver(K, c, lower, upper, A=None, a_upper=None, polish=None) -> np.ndarray:
+    """min 1/2 x^T K x + c^T x  s.t. lower <= x <= upper (and A x <= a_upper); x (n,).
+
+    polish (n, n): a matrix K0 (K less a regularization) to polish the solution with on the
+    active set the solver ends on (:func:`polish`)."""
     daqp = _daqp()
     n = len(c)
     if n == 0:
@@ -46,14 +49,60 @@ def daqp_solver(K, c, lower, upper, A=None, a_upper=None) -> np.ndarray:
         Am = np.ascontiguousarray(A, dtype=float)
         bu = np.concatenate([up, np.asarray(a_upper, float)])
         bl = np.concatenate([lo, np.full(len(Am), -_BIG)])
-    x, _, flag, _ = daqp.solve(H, f, Am, np.ascontiguousarray(bu), np.ascontiguousarray(bl))
+    x, _, flag, info = daqp.solve(H, f, Am, np.ascontiguousarray(bu), np.ascontiguousarray(bl))
     if flag < 1:
         # retry with a proximal regularisation (rank-deficient K with many contacts)
-        x, _, flag, _ = daqp.solve(H + 1e-8 * np.eye(n), f, Am, np.ascontiguousarray(bu),
-                                   np.ascontiguousarray(bl), eps_prox=1e-6)
+        x, _, flag, info = daqp.solve(H + 1e-8 * np.eye(n), f, Am, np.ascontiguousarray(bu),
+                                      np.ascontiguousarray(bl), eps_prox=1e-6)
         if flag < 1:
             return _fallback(K, c, lower, upper, A)
-    return np.clip(np.asarray(x, float), lower, upper)
+    x = np.clip(np.asarray(x, float), lower, upper)
+    if polish is not None:
+        lam = np.asarray(info["lam"], float)
+        x = _polish(polish, c, x, lower, upper, A, a_upper, lam[:n] != 0, lam[n:] != 0)
+    return x
+
+
+def _polish(K, c, x, lower, upper, A, a_upper, at_bound, active):
+    """x moved to the exact minimizer of 1/2 x^T K x + c^T x on the active set the solver ended on
+    (the variables at bounds kept, the active rows of A x <= a_upper held as equalities): one
+    minimum-norm least-squares KKT solve in double precision.  An active-set solver's answer is
+    exact only to its tolerances, and a regularized K leaves its own residual eps x; for resting
+    contact both are a slow creep (the held points drift by the residual every step).  Kept only
+    when it stays feasible."""
+    free = ~at_bound & (x > lower) & (x < upper) if np.any(np.isfinite(lower) | np.isfinite(upper)) else ~at_bound
+    F = np.nonzero(free)[0]
+    if not len(F):
+        return x
+    K = 0.5 * (K + K.T)
+    r = K @ x + c
+    G = np.nonzero(active)[0] if A is not None and len(A) else np.zeros(0, np.int64)
+    nf, ng = len(F), len(G)
+    M = np.zeros((nf + ng, nf + ng))
+    M[:nf, :nf] = K[np.ix_(F, F)]
+    rhs = np.zeros(nf + ng)
+    rhs[:nf] = -r[F]
+    if ng:
+        AG = A[np.ix_(G, F)]
+        M[:nf, nf:] = AG.T
+        M[nf:, :nf] = AG
+        rhs[nf:] = a_upper[G] - A[G] @ x
+    # (directions 1e-9 times softer than the stiffest are left alone: the residual there is
+    # round-off, and inverting it would throw the solution about)
+    d = np.linalg.lstsq(M, rhs, rcond=1e-9)[0][:nf]
+    y = x.copy()
+    y[F] += d
+    tol_x = 1e-12 * (float(np.max(np.abs(x))) + 1e-300)
+    if np.any(y[F] < lower[F] - tol_x) or np.any(y[F] > upper[F] + tol_x):
+        return x
+    y = np.clip(y, lower, upper)
+    if A is not None and len(A):
+        slack = a_upper - A @ y
+        size = np.abs(a_upper) + np.abs(A) @ np.abs(y)
+        tol = 1e-9 * (size + float(np.max(size, initial=0.0)))
+        if np.any(slack < -tol):
+            return x
+    return y
 
 
 def _fallback(K, c, lower, upper, A):

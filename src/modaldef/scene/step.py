@@ -1,7 +1,8 @@
 """step(): the one place the runtime stages of a free-body scene are chained.
 
-    forces -> collision (deformed surfaces, refit trees, contacts, clusters) -> contact: impulses
-    -> contact/joints: held forces -> oscillators + rigid motion -> collision: back up to first contact
+    forces -> collision (deformed surfaces, refit trees, contacts, clusters) -> contact: position
+    projection of penetrations -> contact: impulses -> contact/joints: held forces -> oscillators +
+    rigid motion -> collision: back up to first contact
 
 A step of dt may be cut into sub-steps: when a point that was clear at the start of a sub-step
 ends it inside a ground or another body by more than the penetration tolerance, the sub-step is
@@ -16,7 +17,7 @@ import numpy as np
 
 from ..collision.contacts import Contacts
 from ..collision.detect import CollisionModel, cluster_contacts, detect, geometry
-from ..contact.constraint import force_stage, velocity_stage
+from ..contact.constraint import force_stage, project_penetrations, velocity_stage
 from ..contact.lcp import get_solver
 from ..contact.penalty import penalty_forces
 from ..contact.rows import Rows, contact_rows, row_values
@@ -105,6 +106,8 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
             state, geom, raw = new, None, None
             break
         contacts = cluster_contacts(raw, geom, world.cluster_radius)           # collision: clusters
+        state, _ = project_penetrations(bodies, state, contacts, world.joint_rows, solver,
+                                        0.01 * world.penetration_tolerance)    # contact: positions
         state, _ = velocity_stage(bodies, state, contacts, world.joint_rows, world.friction_model,
                                   solver, world.approach_tolerance)            # contact: impulses
         h = h_left
@@ -112,7 +115,7 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
             cf, fn, start, new = force_stage(bodies, tr, state, h, ext, contacts, world.joint_rows,
                                              world.friction_model, solver, world.inertial_loads,
                                              gap_tol=0.01 * world.penetration_tolerance,
-                                             slop=0.01 * world.penetration_tolerance)  # contact: forces
+                                             slop=np.inf, settle=_settle(state))    # contact: forces
             total = _add(ext, cf)
             if new is None:
                 new = advance(bodies, tr, start, h, *total, inertial=world.inertial_loads)  # oscillators + rigid
@@ -165,6 +168,12 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
     info.n_contacts = int(np.sum(info.contacts.gap < world.penetration_tolerance)) if len(raw) else 0
     info.max_penetration = float(max(0.0, -raw.gap.min())) if len(raw) else 0.0
     return state, geom, raw, info
+
+
+def _settle(state: State) -> float:
+    """How much deeper than measured a held contact is held [m]: 64 ulps of the positions, above
+    their round-off (a resting body must not random-walk upwards on it)."""
+    return 64.0 * float(np.spacing(max(float(np.max(np.abs(state.position), initial=0.0)), 1e-3)))
 
 
 def _contact_keys(c: Contacts) -> np.ndarray:
