@@ -106,17 +106,33 @@ def surface_topology(faces: np.ndarray, n_verts: int) -> SurfaceTopology:
     return SurfaceTopology(faces, edge_neighbours(faces), ptr, order // 3, order % 3)
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross products of (n, 3) arrays (np.cross is several times slower for these)."""
+    out = np.empty(a.shape)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.maximum(np.sqrt(np.einsum("ij,ij->i", v, v)), 1e-300)[:, None]
+
+
 class Surface:
     """One deformed state of a closed surface: vertices (n_verts, 3) on a :class:`SurfaceTopology`.
     Face area vectors (normal times twice the area) and per-vertex quantities only for the faces
-    and vertices asked."""
+    and vertices asked, each computed once (both sides of a body pair ask for many of the same)."""
 
     def __init__(self, vertices: np.ndarray, topology: SurfaceTopology):
         self.vertices = vertices
         self.topology = topology
-        nf = len(topology.faces)
+        nf, nv = len(topology.faces), len(vertices)
         self._area = np.empty((nf, 3))
         self._have = np.zeros(nf, bool)
+        self._vn = np.empty((nv, 3))          # unit area-weighted vertex normals
+        self._va = np.empty(nv)               # a third of the incident faces' areas
+        self._have_v = np.zeros(nv, bool)
 
     def face_area(self, f: np.ndarray) -> np.ndarray:
         """(len(f), 3) area vectors of faces f (each computed once)."""
@@ -125,13 +141,12 @@ class Surface:
             need = np.unique(need)
             F, V = self.topology.faces[need], self.vertices
             a = V[F[:, 0]]
-            self._area[need] = np.cross(V[F[:, 1]] - a, V[F[:, 2]] - a)
+            self._area[need] = _cross(V[F[:, 1]] - a, V[F[:, 2]] - a)
             self._have[need] = True
         return self._area[f]
 
     def face_normals(self, f: np.ndarray) -> np.ndarray:
-        fa = self.face_area(f)
-        return fa / np.maximum(np.linalg.norm(fa, axis=1, keepdims=True), 1e-300)
+        return _unit(self.face_area(f))
 
     def _ring(self, ids: np.ndarray):
         t = self.topology
@@ -142,18 +157,31 @@ class Surface:
 
     @staticmethod
     def _sum(seg, vals, n):
-        return np.stack([np.bincount(seg, vals[:, c], minlength=n) for c in range(vals.shape[1])], axis=1)
+        out = np.zeros((n, vals.shape[1]))
+        np.add.at(out, seg, vals)
+        return out
+
+    def _vertex_data(self, ids: np.ndarray) -> None:
+        need = ids[~self._have_v[ids]]
+        if not len(need):
+            return
+        need = np.unique(need)
+        seg, f, _ = self._ring(need)
+        fa = self.face_area(f)
+        vn = self._sum(seg, fa, len(need))
+        self._vn[need] = _unit(vn)
+        self._va[need] = np.bincount(seg, np.sqrt(np.einsum("ij,ij->i", fa, fa)), minlength=len(need)) / 6.0
+        self._have_v[need] = True
 
     def vertex_normals(self, ids: np.ndarray) -> np.ndarray:
         """(len(ids), 3) area-weighted unit normals."""
-        seg, f, _ = self._ring(ids)
-        vn = self._sum(seg, self.face_area(f), len(ids))
-        return vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
+        self._vertex_data(ids)
+        return self._vn[ids]
 
     def vertex_areas(self, ids: np.ndarray) -> np.ndarray:
         """(len(ids),) a third of the incident faces' areas."""
-        seg, f, _ = self._ring(ids)
-        return np.bincount(seg, np.linalg.norm(self.face_area(f), axis=1), minlength=len(ids)) / 6.0
+        self._vertex_data(ids)
+        return self._va[ids]
 
     def vertex_pseudo(self, ids: np.ndarray) -> np.ndarray:
         """(len(ids), 3) angle-weighted unit normals (the pseudo-normals of the vertices)."""
@@ -163,10 +191,10 @@ class Surface:
         e1 = V[F[f, (k + 1) % 3]] - p
         e2 = V[F[f, (k + 2) % 3]] - p
         fa = self.face_area(f)
-        ang = np.arctan2(np.linalg.norm(fa, axis=1), np.einsum("ij,ij->i", e1, e2))
-        fn = fa / np.maximum(np.linalg.norm(fa, axis=1, keepdims=True), 1e-300)
-        vn = self._sum(seg, ang[:, None] * fn, len(ids))
-        return vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
+        na = np.sqrt(np.einsum("ij,ij->i", fa, fa))
+        ang = np.arctan2(na, np.einsum("ij,ij->i", e1, e2))
+        fn = fa / np.maximum(na, 1e-300)[:, None]
+        return _unit(self._sum(seg, ang[:, None] * fn, len(ids)))
 
     def pseudo_normals(self, w: np.ndarray, face: np.ndarray) -> np.ndarray:
         """(m, 3) pseudo-normals at points with barycentric weights w (m, 3) on `face` (m,): the
@@ -188,10 +216,8 @@ class Surface:
     def interpolated_normals(self, w: np.ndarray, face: np.ndarray) -> np.ndarray:
         """(m, 3) unit vertex normals interpolated at barycentric w (m, 3) on `face` (m,)."""
         F = self.topology.faces[face]
-        ids, inv = np.unique(F.ravel(), return_inverse=True)
-        vn = self.vertex_normals(ids)[inv.reshape(F.shape)]
-        n = np.einsum("ij,ijk->ik", w, vn)
-        return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+        vn = self.vertex_normals(F.ravel()).reshape(len(face), 3, 3)
+        return _unit(np.einsum("ij,ijk->ik", w, vn))
 
 
 def _nearest(p, cv, cf, verts_b, faces_b):

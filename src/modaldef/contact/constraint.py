@@ -35,6 +35,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import friction as fr
+from .lcp import lstsq_min_norm, polish
+
+GROUP_ROWS = 96        # rows of independent parts solved together (see _groups)
 from .rows import (Rows, contact_rows, generalized, linearize, response, responses, row_values,
                    row_velocities, tangent_basis)
 
@@ -61,6 +64,18 @@ class ContactProblem:
         """(rows of part i into the full row set: normals then t1 then t2, its normal rows, the
         normal row of each of its friction contacts within them, their mu)."""
         nc, fc = self.parts[i]
+        nn, mf = self.n_normal, len(self.fric)
+        sel = np.concatenate([nc, nn + fc, nn + mf + fc])
+        return sel, nc, np.searchsorted(nc, self.fric[fc]), self.mu[fc]
+
+    def group(self, ids):
+        """:meth:`part` for the union of parts `ids`: independent blocks solved as one problem
+        (the same answer; one set of solver calls instead of one per part, whose fixed cost is
+        most of the time for small parts)."""
+        if len(ids) == 1:
+            return self.part(ids[0])
+        nc = np.sort(np.concatenate([self.parts[i][0] for i in ids]))
+        fc = np.sort(np.concatenate([self.parts[i][1] for i in ids]))
         nn, mf = self.n_normal, len(self.fric)
         sel = np.concatenate([nc, nn + fc, nn + mf + fc])
         return sel, nc, np.searchsorted(nc, self.fric[fc]), self.mu[fc]
@@ -186,7 +201,7 @@ def project_penetrations(bodies, state, contacts, joint_rows, solver, slop: floa
     for nc, _ in prob.parts:
         if not np.any(deep[nc[nc < m]]):
             continue
-        Kp = K[np.ix_(nc, nc)]
+        Kp = K.take(nc, 0).take(nc, 1)
         Kp = Kp + 1e-6 * float(np.max(np.diag(Kp))) * np.eye(len(nc))
         p[nc] = solver(Kp, c[nc], normal.lower[nc], normal.upper[nc])
     F, tau, _ = generalized(bodies, lin, p, state.modal.shape[1])
@@ -218,15 +233,32 @@ def velocity_stage(bodies, state, contacts, joint_rows, friction_model: str, sol
         return state, None
     lin, K = _linear(bodies, state, prob)
     lam = np.zeros(len(prob.rows))
-    for i in range(len(prob.parts)):
-        sel, nc, fl, mu = prob.part(i)
-        if not np.any(nc >= m) and not np.any(v[nc] < -approach_tol):
-            continue                                      # nothing approaches in this part
-        Ks, vs, k = K[np.ix_(sel, sel)], v[sel], len(nc)
+    # the parts where something approaches (or with joints), solved in groups of bounded size
+    live = [i for i, (nc, _) in enumerate(prob.parts) if np.any(nc >= m) or np.any(v[nc] < -approach_tol)]
+    for ids in _groups(prob, live):
+        sel, nc, fl, mu = prob.group(ids)
+        Ks, vs, k = K.take(sel, 0).take(sel, 1), v[sel], len(nc)
         lam_n, lam_t = _solve(prob.rows.lower[nc], prob.rows.upper[nc], fl, mu, Ks[:k, :k], vs[:k],
                               Ks[k:, k:], vs[k:], Ks[:k, k:], Ks[k:, :k], friction_model, solver)
         lam[sel] = np.concatenate([lam_n, lam_t])
     return apply_impulse(bodies, state, lin, lam), lam[:m]
+
+
+def _groups(prob: ContactProblem, ids, max_rows: int = GROUP_ROWS):
+    """`ids` (parts) in consecutive groups of at most max_rows rows (a part larger than that
+    alone): dense solves grow with the cube of the rows, the fixed cost of a solve does not."""
+    out, cur, size = [], [], 0
+    for i in ids:
+        nc, fc = prob.parts[i]
+        r = len(nc) + 2 * len(fc)
+        if cur and size + r > max_rows:
+            out.append(cur)
+            cur, size = [], 0
+        cur.append(i)
+        size += r
+    if cur:
+        out.append(cur)
+    return out
 
 
 def _friction(friction_model: str, K, c, radius, solver, alpha):
@@ -250,7 +282,7 @@ def _split(total, budget, K1, v0, h):
             return np.zeros(2 * mf), total
         rows = np.concatenate([idx, mf + idx])
         imp[:] = 0.0
-        imp[rows] = fr.stop(K1[np.ix_(rows, rows)], v0[rows])
+        imp[rows] = fr.stop(K1.take(rows, 0).take(rows, 1), v0[rows])
         held = total - imp / h
         fits = (np.hypot(imp[:mf], imp[mf:]) <= h * budget) & (np.hypot(held[:mf], held[mf:]) <= budget)
         if np.all(fits[idx]):
@@ -296,7 +328,7 @@ def _stick_solve(Kp, Ki, K1, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_
         rt = np.concatenate([idx, mf + idx])
         imp = np.zeros(2 * mf)
         if len(idx):
-            imp[rt] = fr.stop(K1[np.ix_(rt, rt)], v0[rt])
+            imp[rt] = fr.stop(K1.take(rt, 0).take(rt, 1), v0[rt])
             # sliding (or just struck): stopping the slip takes more than twice the budget of the
             # frictionless normal forces, so do not try the QPs
             if np.sum(np.hypot(imp[idx], imp[mf + idx])) > 2.0 * h * np.sum(mu[idx] * lam_n[fric][idx]):
@@ -307,8 +339,8 @@ def _stick_solve(Kp, Ki, K1, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_
             # stands when the loaded set stays and every friction lies inside its disk
             first = False
             sel = np.concatenate([np.arange(nn), nn + rt])
-            lam = solver(Kreg[np.ix_(sel, sel)], c[sel], np.concatenate([lo, -inf[:len(rt)]]),
-                         np.concatenate([up, inf[:len(rt)]]), polish=Kp[np.ix_(sel, sel)])
+            bl, bu = np.concatenate([lo, -inf[:len(rt)]]), np.concatenate([up, inf[:len(rt)]])
+            lam, act = solver(Kreg.take(sel, 0).take(sel, 1), c[sel], bl, bu, active=True)
             new_n = lam[:nn]
             held = np.zeros(2 * mf)
             held[rt] = lam[nn:]
@@ -318,19 +350,24 @@ def _stick_solve(Kp, Ki, K1, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_
             if np.array_equal(loaded, S) and np.all(
                     (np.hypot(held[:mf], held[mf:]) < budget * (1 - 1e-6))[idx]
                     & (np.hypot(tot[:mf], tot[mf:]) <= h * budget)[idx]):
-                return new_n, held, imp
+                lam = polish(Kp.take(sel, 0).take(sel, 1), c[sel], lam, bl, bu, act=act)
+                held[rt] = lam[nn:]
+                return lam[:nn], held, imp
         # the polygon bounds the step's whole friction, the start impulse included:
         # P . (held + imp / h) <= mu cos(pi / n) f_n
         b = -(np.tile(P[:, 0], mf) * imp[ci] + np.tile(P[:, 1], mf) * imp[mf + ci]) / h
-        lam = solver(Kreg, c, np.concatenate([lo, -inf]), np.concatenate([up, inf]), A, b, polish=Kp)
-        new_n, held = lam[:nn], lam[nn:]
+        bl, bu = np.concatenate([lo, -inf]), np.concatenate([up, inf])
+        lam, act = solver(Kreg, c, bl, bu, A, b, active=True)
+        new_n = lam[:nn]
         loaded = new_n[fric] > 1e-7 * max(float(np.max(np.abs(new_n))), 1e-300)
-        budget = np.where(loaded, mu * np.maximum(new_n[fric], 0.0), 0.0)
         if not np.any(S & ~loaded):
             break
         S = S & loaded
     else:
         return None
+    lam = polish(Kp, c, lam, bl, bu, A, b, act)
+    new_n, held = lam[:nn], lam[nn:]
+    budget = np.where(loaded, mu * np.maximum(new_n[fric], 0.0), 0.0)
     # a contact whose friction ends on its polygon may slip; the relaxation then lifts it by mu
     # times its slip over the step: within gap_tol that is round-off, beyond it the sticking
     # assumption fails (it is sliding)
@@ -346,25 +383,32 @@ def _stick_solve(Kp, Ki, K1, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_
     return new_n, held, imp
 
 
-def _held(Kp, Kv, Ki, K1, e, v0, vt, dx, lo, up, fric, mu, h, friction_model, solver, gap_tol, iters):
-    """(normal forces, held friction, start impulses over all rows) of one part of the force stage:
-    its matrices over [normals, t1, t2], e its end gaps, v0 the start velocities of all its rows,
-    vt / dx the free slip at the end and over the step; fric the normal row of each friction
-    contact (see force_stage)."""
+def _held(Kp, Kv, Ki, K1, e, v0, vt, dx, lo, up, fric, mu, h, friction_model, solver, gap_tol, iters,
+          lam_n=None, stick=True, stagger=True):
+    """(normal forces, held friction, start impulses over all rows, the rows held in place or
+    None) of a part (or a group of parts) of the force stage: its matrices over [normals, t1, t2],
+    e its end gaps, v0 the start velocities of all its rows, vt / dx the free slip at the end and
+    over the step; fric the normal row of each friction contact (see force_stage).  lam_n: its
+    frictionless normal forces if known; stick / stagger: try the sticking solve / the staggered
+    iterations (None when neither gives an answer)."""
     nn, mf = len(e), len(fric)
     Knn = Kp[:nn, :nn]
-    lam_n = solver(Knn, e, lo, up)
+    if lam_n is None:
+        lam_n = solver(Knn, e, lo, up)
     lam_t = np.zeros(2 * mf)
     imp_t = np.zeros(2 * mf)
     K1t = K1[nn:, nn:]
     v0 = v0[nn:]
-    stuck = _stick_solve(Kp, Ki, K1t, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_tol)
-    if stuck is not None:
-        new_n, held, imp = stuck
-        loaded = new_n[fric] > 1e-7 * max(float(np.max(np.abs(new_n))), 1e-300)
-        li = np.nonzero(loaded)[0]
-        held_rows = np.concatenate([np.asarray(fric)[li], nn + li, nn + mf + li])
-        return new_n, held, np.concatenate([np.zeros(nn), imp]), held_rows
+    if stick:
+        stuck = _stick_solve(Kp, Ki, K1t, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_tol)
+        if stuck is not None:
+            new_n, held, imp = stuck
+            loaded = new_n[fric] > 1e-7 * max(float(np.max(np.abs(new_n))), 1e-300)
+            li = np.nonzero(loaded)[0]
+            held_rows = np.concatenate([np.asarray(fric)[li], nn + li, nn + mf + li])
+            return new_n, held, np.concatenate([np.zeros(nn), imp]), held_rows
+    if not stagger:
+        return lam_n, None, None, None
     Kvt, Kvtn = Kv[nn:, nn:], Kv[nn:, :nn]
     Kpt, Kptn, Kpnt = Kp[nn:, nn:], Kp[nn:, :nn], Kp[:nn, nn:]
     Kitt, Kint = Ki[nn:, nn:], Ki[:nn, nn:]
@@ -405,7 +449,7 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
     linear in the torque: fast spins), the normal forces are re-solved with the miss added (two
     Newton corrections at most).  slop [m]: penetrations at the start shallower than this are held
     where they are rather than pushed out (no energy gain at rest)."""
-    from ..rigid.motion import advance
+    from ..rigid.motion import advance, nudge
     from .rows import apply_impulse
 
     nj = 0 if joint_rows is None else len(joint_rows)
@@ -449,22 +493,37 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
         moved = at1 - at0                                                    # over the step
     gt = gap_tol if np.isfinite(gap_tol) else 1e-9
     stuck, stuck_nc = [], []                       # rows held in place by each stuck part
-    # the parts (bodies linked by contacts and joints) are independent problems
-    for i in range(len(prob.parts)):
-        sel, nc, fl, mu = prob.part(i)
-        k = len(nc)
-        P = np.ix_(sel, sel)
-        lo, up = rows.lower[nc], rows.upper[nc]
-        if not len(fl):
-            lam[nc] = solver(Kp[np.ix_(nc, nc)], e[nc], lo, up)
-            continue
-        ln, lt, it, held_rows = _held(Kp[P], Kv[P], Ki[P], K1[P], e[nc], slip0[sel], slip1[sel][k:],
-                                      moved[sel][k:], lo, up, fl, mu, h, friction_model, solver, gt, iters)
-        lam[sel] = np.concatenate([ln, lt])
-        imp[sel] = it
-        if held_rows is not None:
-            stuck.append(sel[held_rows])
-            stuck_nc.append(nc)
+    # the parts (bodies linked by contacts and joints) are independent problems: those without
+    # friction and those whose contacts all stick are solved one by one (the sticking solve
+    # decides per part), the rest by the staggered iterations in groups (one set of solver calls
+    # for many small parts)
+    plain = [i for i, (_, fc) in enumerate(prob.parts) if not len(fc)]
+    for ids in _groups(prob, plain):
+        _, nc, _, _ = prob.group(ids)
+        lam[nc] = solver(Kp.take(nc, 0).take(nc, 1), e[nc], rows.lower[nc], rows.upper[nc])
+    sliding = []
+    for stage, ids_list in (("stick", [[i] for i, (_, fc) in enumerate(prob.parts) if len(fc)]),
+                            ("stagger", None)):
+        if stage == "stagger":
+            ids_list = _groups(prob, sliding)
+        for ids in ids_list:
+            sel, nc, fl, mu = prob.group(ids)
+            k = len(nc)
+            sub = (lambda X: X.take(sel, 0).take(sel, 1))
+            ln, lt, it, held_rows = _held(sub(Kp), sub(Kv), sub(Ki), sub(K1), e[nc], slip0[sel], slip1[sel][k:],
+                                          moved[sel][k:], rows.lower[nc], rows.upper[nc], fl, mu, h,
+                                          friction_model, solver, gt, iters,
+                                          lam_n=None if stage == "stick" else lam[nc],
+                                          stick=stage == "stick", stagger=stage == "stagger")
+            if lt is None:                     # it does not stick: staggered, with the others
+                lam[nc] = ln
+                sliding.extend(ids)
+                continue
+            lam[sel] = np.concatenate([ln, lt])
+            imp[sel] = it
+            if held_rows is not None:
+                stuck.append(sel[held_rows])
+                stuck_nc.append(nc)
     start = state
     if mf and np.any(imp):
         start = apply_impulse(bodies, state, lin, imp)
@@ -490,18 +549,26 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
             miss = row_values(bodies, end, rows) - model
             off += miss
             again = False
+            loose = loose_ok & (np.abs(miss[:m]) > gap_tol)
+            dlam = np.zeros(len(rows))
             for r_ in stuck:
                 if len(r_) and np.max(np.abs(miss[r_])) > tight:
-                    lam[r_] += np.linalg.lstsq(Kp[np.ix_(r_, r_)], -miss[r_], rcond=1e-10)[0]
-                    again = True
-            loose = loose_ok & (np.abs(miss[:m]) > gap_tol)
+                    dlam[r_] = lstsq_min_norm(Kp.take(r_, 0).take(r_, 1), -miss[r_], 1e-10)
+            if np.any(dlam):
+                lam += dlam
+                if not np.any(loose):
+                    # the correction is tiny (it takes out a miss of a few nm): its effect on the
+                    # end state is linear to far below the miss it corrects
+                    end = nudge(bodies, transitions, end, h, *generalized(bodies, lin, dlam, n_modes))
+                    break
+                again = True
             if np.any(loose):
                 coupled = (Kp[:nn, nn:] @ lam[nn:] + Ki[:nn] @ imp) if mf else np.zeros(nn)
                 en = e + off[:nn]
                 for i in range(len(prob.parts)):
                     nc = prob.parts[i][0]
                     if np.any(loose[nc[nc < m]]):
-                        lam[nc] = solver(Kp[np.ix_(nc, nc)], (en + coupled)[nc], rows.lower[nc], rows.upper[nc])
+                        lam[nc] = solver(Kp.take(nc, 0).take(nc, 1), (en + coupled)[nc], rows.lower[nc], rows.upper[nc])
                 again = True
             if not again:
                 break
@@ -509,7 +576,7 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
         # Newton corrections of the joint forces for what the linear response misses (the rotation
         # over the step is not linear in the torque): the joint gap at the end goes to round-off
         jr = np.arange(prob.n_contacts, nn)
-        Kjj = Kp[np.ix_(jr, jr)]
+        Kjj = Kp.take(jr, 0).take(jr, 1)
         rj = rows.take(jr)
         for _ in range(2):
             gen = generalized(bodies, lin, lam, n_modes)

@@ -30,12 +30,18 @@ FRICTION_MODELS = ("clamped", "coulomb")
 def _pinv_solve(K: np.ndarray, rhs: np.ndarray, rcond: float = 1e-7) -> np.ndarray:
     """Minimum-norm least-squares K x = rhs (K symmetric PSD, maybe singular), leaving out the
     directions stiffer than 1/rcond times the softest (they cannot slip, and their round-off would
-    come back amplified)."""
-    if len(rhs) == 0:
+    come back amplified): (K + rcond k_max I) x = rhs, k_max the largest diagonal entry, so each
+    direction of K with eigenvalue s is solved by s / (s + rcond k_max) (exactly, to that
+    fraction, where s >> rcond k_max; not at all in the null space).  One LU solve: several times
+    cheaper than an eigendecomposition at these sizes."""
+    n = len(rhs)
+    if n == 0:
         return np.zeros(0)
-    ev, U = np.linalg.eigh(0.5 * (K + K.T))
-    keep = ev > rcond * max(float(ev[-1]), 1e-300)
-    return U[:, keep] @ ((U[:, keep].T @ rhs) / ev[keep])
+    d = np.diagonal(K)
+    M = K + K.T
+    M *= 0.5
+    M.flat[::n + 1] += rcond * max(float(np.max(d)), 1e-300)
+    return np.linalg.solve(M, rhs)
 
 
 def stop(K: np.ndarray, c: np.ndarray) -> np.ndarray:
@@ -90,7 +96,7 @@ def clamped(K: np.ndarray, c: np.ndarray, radius: np.ndarray, alpha: float | Non
         rows = np.concatenate([stick, m + stick])
         flat = np.concatenate([out[:, 0], out[:, 1]])
         rhs = -(c[rows] + K[rows] @ flat)
-        star = _pinv_solve(K[np.ix_(rows, rows)], rhs)
+        star = _pinv_solve(K.take(rows, 0).take(rows, 1), rhs)
         s2 = np.stack([star[:len(stick)], star[len(stick):]], axis=1)
         mag = np.hypot(s2[:, 0], s2[:, 1])
         over = mag > cap[stick] * (1 + 1e-9)
@@ -153,7 +159,7 @@ def cone_qp(K, c, radius, solver, alpha: float = 0.5, n_facets: int = 32) -> np.
         return out
     # contacts without budget carry no friction: leave them out of the QP
     idx = np.concatenate([live, m + live])
-    Kl, cl, ml = K[np.ix_(idx, idx)], c[idx], len(live)
+    Kl, cl, ml = K.take(idx, 0).take(idx, 1), c[idx], len(live)
     P = polygon(n_facets)
     A = np.zeros((ml * n_facets, 2 * ml))
     rows = np.arange(ml * n_facets)

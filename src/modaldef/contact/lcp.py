@@ -28,39 +28,64 @@ def _daqp():
     return daqp
 
 
-def daqp_solver(K, c, lower, upper, A=None, a_upper=None, polish=None) -> np.ndarray:
+def daqp_solver(K, c, lower, upper, A=None, a_upper=None, polish=None, active: bool = False):
     """min 1/2 x^T K x + c^T x  s.t. lower <= x <= upper (and A x <= a_upper); x (n,).
 
     polish (n, n): a matrix K0 (K less a regularization) to polish the solution with on the
-    active set the solver ends on (:func:`polish`)."""
-    daqp = _daqp()
+    active set the solver ends on (:func:`polish`).  active: return (x, the active set) instead,
+    the active set (variables at a bound (n,), rows of A held (n_A,)) for a later `polish`."""
     n = len(c)
     if n == 0:
-        return np.zeros(0)
-    scale = max(float(np.max(np.abs(np.diag(K)))), 1e-300)
-    H = np.ascontiguousarray(0.5 * (K + K.T) / scale + 1e-11 * np.eye(n))
-    f = np.ascontiguousarray(c / scale, dtype=float)
-    lo = np.where(np.isfinite(lower), lower, -_BIG).astype(float)
-    up = np.where(np.isfinite(upper), upper, _BIG).astype(float)
+        return (np.zeros(0), (np.zeros(0, bool), np.zeros(0, bool))) if active else np.zeros(0)
+    solve = _DAQP[0] if _DAQP else _daqp_solve()
+    K = np.asarray(K, float)
+    scale = max(float(np.max(np.abs(K.diagonal()))), 1e-300)
+    H = K + K.T
+    H *= 0.5 / scale
+    H.flat[::n + 1] += 1e-11
+    f = np.asarray(c, float) * (1.0 / scale)
+    lo = np.maximum(lower, -_BIG)
+    up = np.minimum(upper, _BIG)
     if A is None or len(A) == 0:
-        Am = np.zeros((0, n))
+        Am = _NO_ROWS.get(n)
+        if Am is None:
+            Am = _NO_ROWS.setdefault(n, np.zeros((0, n)))
         bu, bl = up, lo
     else:
         Am = np.ascontiguousarray(A, dtype=float)
         bu = np.concatenate([up, np.asarray(a_upper, float)])
         bl = np.concatenate([lo, np.full(len(Am), -_BIG)])
-    x, _, flag, info = daqp.solve(H, f, Am, np.ascontiguousarray(bu), np.ascontiguousarray(bl))
+    x, _, flag, info = solve(H, f, Am, bu, bl)
     if flag < 1:
         # retry with a proximal regularisation (rank-deficient K with many contacts)
-        x, _, flag, info = daqp.solve(H + 1e-8 * np.eye(n), f, Am, np.ascontiguousarray(bu),
-                                      np.ascontiguousarray(bl), eps_prox=1e-6)
+        H.flat[::n + 1] += 1e-8
+        x, _, flag, info = solve(H, f, Am, bu, bl, eps_prox=1e-6)
         if flag < 1:
-            return _fallback(K, c, lower, upper, A)
+            x = _fallback(K, c, lower, upper, A)
+            return (x, None) if active else x
     x = np.clip(np.asarray(x, float), lower, upper)
+    lam = np.asarray(info["lam"], float)
+    act = (lam[:n] != 0, lam[n:] != 0)
     if polish is not None:
-        lam = np.asarray(info["lam"], float)
-        x = _polish(polish, c, x, lower, upper, A, a_upper, lam[:n] != 0, lam[n:] != 0)
-    return x
+        x = _polish(polish, c, x, lower, upper, A, a_upper, *act)
+    return (x, act) if active else x
+
+
+def polish(K, c, x, lower, upper, A=None, a_upper=None, act=None) -> np.ndarray:
+    """x polished with K on the active set `act` a solver returned (see :func:`_polish`); x as it
+    is when there is none (the solver's fallback)."""
+    if act is None:
+        return x
+    return _polish(K, c, x, lower, upper, A, a_upper, *act)
+
+
+_DAQP: list = []
+_NO_ROWS: dict = {}
+
+
+def _daqp_solve():
+    _DAQP.append(_daqp().solve)
+    return _DAQP[0]
 
 
 def _polish(K, c, x, lower, upper, A, a_upper, at_bound, active):
@@ -79,17 +104,17 @@ def _polish(K, c, x, lower, upper, A, a_upper, at_bound, active):
     G = np.nonzero(active)[0] if A is not None and len(A) else np.zeros(0, np.int64)
     nf, ng = len(F), len(G)
     M = np.zeros((nf + ng, nf + ng))
-    M[:nf, :nf] = K[np.ix_(F, F)]
+    M[:nf, :nf] = K.take(F, 0).take(F, 1)
     rhs = np.zeros(nf + ng)
     rhs[:nf] = -r[F]
     if ng:
-        AG = A[np.ix_(G, F)]
+        AG = A.take(G, 0).take(F, 1)
         M[:nf, nf:] = AG.T
         M[nf:, :nf] = AG
         rhs[nf:] = a_upper[G] - A[G] @ x
     # (directions 1e-9 times softer than the stiffest are left alone: the residual there is
     # round-off, and inverting it would throw the solution about)
-    d = np.linalg.lstsq(M, rhs, rcond=1e-9)[0][:nf]
+    d = lstsq_min_norm(M, rhs, 1e-9)[:nf]
     y = x.copy()
     y[F] += d
     tol_x = 1e-12 * (float(np.max(np.abs(x))) + 1e-300)
@@ -103,6 +128,14 @@ def _polish(K, c, x, lower, upper, A, a_upper, at_bound, active):
         if np.any(slack < -tol):
             return x
     return y
+
+
+def lstsq_min_norm(M, rhs, rcond: float) -> np.ndarray:
+    """Minimum-norm least-squares solution of M x = rhs (rank by column-pivoted QR: LAPACK gelsy,
+    the fastest for these small dense systems), directions below rcond of the largest left out."""
+    from scipy.linalg import lstsq
+
+    return lstsq(M, rhs, cond=rcond, lapack_driver="gelsy", check_finite=False)[0]
 
 
 def _fallback(K, c, lower, upper, A):

@@ -101,6 +101,26 @@ def advance(bodies: BodySet, transitions: Transitions, state: State, h: float,
     return State(state.time + h, pos, q, vel, L_new, new)
 
 
+def nudge(bodies: BodySet, transitions: Transitions, state: State, h: float, force: np.ndarray,
+          torque: np.ndarray, modal_force: np.ndarray) -> State:
+    """`state` (the end of a step of h [s]) changed by the first-order effect of small extra held
+    forces over that step: translation and modes exactly (they are linear), the rotation by the
+    extra angle h^2/2 I_w^-1 torque (its effect on the torque-free turn over the step is of second
+    order).  For Newton corrections of tiny size: a second `advance` costs far more."""
+    out = state.copy()
+    m = bodies.mass[:, None]
+    out.position += (0.5 * h * h) * force / m
+    out.velocity += h * force / m
+    out.angular_momentum += h * torque
+    R = quat.to_matrix(state.orientation)
+    rot = (0.5 * h * h) * np.einsum("bij,bj->bi", bodies.world_inertia_inv(R), torque)
+    if np.any(rot):
+        out.orientation = quat.normalize(quat.multiply(quat.from_rotation_vector(rot), state.orientation))
+    if out.modal.shape[1]:
+        out.modal += transitions(h).hold * modal_force
+    return out
+
+
 def inertial_modal_force(bodies: BodySet, state: State) -> np.ndarray:
     """Centrifugal + Coriolis modal loads (n_modes_total,) of the frames' rotation (zero for bodies
     built without inertial_loads)."""
