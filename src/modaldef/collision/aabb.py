@@ -150,7 +150,10 @@ def query_pairs(ta: AABBTree, boxes_a, tb: AABBTree, boxes_b, margin: float = 0.
     out_a, out_b = [], []
     while len(i):
         # NaN (empty) boxes compare false: they drop out here
-        keep = np.all((alo[i] - margin <= bhi[j]) & (blo[j] - margin <= ahi[i]), axis=1)
+        ai_lo, ai_hi, bj_lo, bj_hi = alo[i], ahi[i], blo[j], bhi[j]
+        keep = (ai_lo[:, 0] - margin <= bj_hi[:, 0]) & (bj_lo[:, 0] - margin <= ai_hi[:, 0])
+        for k in (1, 2):
+            keep &= (ai_lo[:, k] - margin <= bj_hi[:, k]) & (bj_lo[:, k] - margin <= ai_hi[:, k])
         i, j = i[keep], j[keep]
         if not len(i):
             break
@@ -159,8 +162,9 @@ def query_pairs(ta: AABBTree, boxes_a, tb: AABBTree, boxes_b, margin: float = 0.
         if np.any(both):
             out_a.append(ta.leaf_prim[i[both] - fa])
             out_b.append(tb.leaf_prim[j[both] - fb])
-        size_a = np.sum(ahi[i] - alo[i], axis=1)
-        size_b = np.sum(bhi[j] - blo[j], axis=1)
+        da, db = ahi[i] - alo[i], bhi[j] - blo[j]
+        size_a = da[:, 0] + da[:, 1] + da[:, 2]
+        size_b = db[:, 0] + db[:, 1] + db[:, 2]
         open_a = ~la & (lb | (size_a >= size_b))
         open_b = ~both & ~open_a
         ia, ja = i[open_a], j[open_a]

@@ -142,7 +142,9 @@ def geometry(bodies: BodySet, cm: CollisionModel, state: State) -> Geometry:
         else:
             local = np.broadcast_to(grp.rest, (len(ids), n, 3))
         V = np.matmul(local, R[ids].transpose(0, 2, 1)) + state.position[ids][:, None, :]
-        root_lo[ids], root_hi[ids] = V.min(axis=1), V.max(axis=1)
+        # (reduced along contiguous rows: numpy reduces a (G, n, 3) array along n 20x slower)
+        Vt = np.ascontiguousarray(V.transpose(0, 2, 1))
+        root_lo[ids], root_hi[ids] = Vt.min(axis=2), Vt.max(axis=2)
         for g, b in enumerate(ids):
             verts[b] = V[g]
     return Geometry(R, verts, root_lo, root_hi)
@@ -185,7 +187,7 @@ def broad_phase(geom: Geometry, margin: float) -> np.ndarray:
     if B < 2:
         return np.zeros((0, 2), np.int64)
     lo, hi = geom.root_lo, geom.root_hi
-    ov = np.all((lo[:, None] - margin <= hi[None]) & (lo[None] - margin <= hi[:, None]), axis=2)
+    ov = _boxes_meet(lo[:, None], hi[:, None], lo[None], hi[None], margin)
     a, b = np.nonzero(np.triu(ov, 1))
     return np.stack([a, b], axis=1)
 
@@ -202,19 +204,34 @@ def face_pairs(cm: CollisionModel, geom: Geometry, a: int, b: int, margin: float
         grp = cm.groups[int(cm.group_of[body])]
         V, F = geom.verts[body], grp.topology.faces
         r = grp.face_reach + margin
-        inside = np.all((V >= lo - r) & (V <= hi + r), axis=1)
-        f = np.nonzero(inside[F].any(axis=1))[0]
+        inside = _in_box(V, lo - r, hi + r)
+        f = np.nonzero(inside[F[:, 0]] | inside[F[:, 1]] | inside[F[:, 2]])[0]
         flo, fhi = face_boxes(V, F[f])
-        hit = np.all((flo - margin <= hi) & (lo - margin <= fhi), axis=1)
+        hit = _boxes_meet(flo, fhi, lo, hi, margin)
         near.append((f[hit], flo[hit], fhi[hit]))
     (fa, alo, ahi), (fb, blo, bhi) = near
     if not len(fa) or not len(fb):
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     if len(fa) * len(fb) > brute:
         return query_pairs(cm.tree(a), geom.boxes(cm, a), cm.tree(b), geom.boxes(cm, b), margin)
-    ov = np.all((alo[:, None] - margin <= bhi[None]) & (blo[None] - margin <= ahi[:, None]), axis=2)
+    ov = _boxes_meet(alo[:, None], ahi[:, None], blo[None], bhi[None], margin)
     i, j = np.nonzero(ov)
     return fa[i], fb[j]
+
+
+def _in_box(V, lo, hi):
+    """(n,) whether points V (n, 3) lie in the box [lo, hi] (by column: numpy's all() along a
+    length-3 axis costs several times more)."""
+    return ((V[:, 0] >= lo[0]) & (V[:, 0] <= hi[0]) & (V[:, 1] >= lo[1]) & (V[:, 1] <= hi[1])
+            & (V[:, 2] >= lo[2]) & (V[:, 2] <= hi[2]))
+
+
+def _boxes_meet(alo, ahi, blo, bhi, margin):
+    """Whether boxes a and b (..., 3) (broadcast) overlap within margin."""
+    out = (alo[..., 0] - margin <= bhi[..., 0]) & (blo[..., 0] - margin <= ahi[..., 0])
+    for k in (1, 2):
+        out &= (alo[..., k] - margin <= bhi[..., k]) & (blo[..., k] - margin <= ahi[..., k])
+    return out
 
 
 def pair_contacts(bodies: BodySet, cm: CollisionModel, geom: Geometry, a: int, b: int,

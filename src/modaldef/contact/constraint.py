@@ -37,7 +37,8 @@ import numpy as np
 from . import friction as fr
 from .lcp import lstsq_min_norm, polish
 
-GROUP_ROWS = 96        # rows of independent parts solved together (see _groups)
+STAGGER_TOL = 1e-3        # relative change at which the staggered friction iterations stop
+GROUP_ROWS = 128        # rows of independent parts solved together (see _groups)
 from .rows import (Rows, contact_rows, generalized, linearize, response, responses, row_values,
                    row_velocities, tangent_basis)
 
@@ -230,6 +231,7 @@ def velocity_stage(bodies, state, contacts, joint_rows, friction_model: str, sol
     v = row_velocities(bodies, state, prob.rows)
     m = prob.n_contacts
     if nj == 0 and not np.any(v[:m] < -approach_tol):
+        _keep_velocities(prob, state, v)
         return state, None
     lin, K = _linear(bodies, state, prob)
     lam = np.zeros(len(prob.rows))
@@ -241,16 +243,36 @@ def velocity_stage(bodies, state, contacts, joint_rows, friction_model: str, sol
         lam_n, lam_t = _solve(prob.rows.lower[nc], prob.rows.upper[nc], fl, mu, Ks[:k, :k], vs[:k],
                               Ks[k:, k:], vs[k:], Ks[:k, k:], Ks[k:, :k], friction_model, solver)
         lam[sel] = np.concatenate([lam_n, lam_t])
-    return apply_impulse(bodies, state, lin, lam), lam[:m]
+    out = apply_impulse(bodies, state, lin, lam)
+    _keep_velocities(prob, out, v + K @ lam)          # the impulse response is exact for velocities
+    return out, lam[:m]
 
 
-def _groups(prob: ContactProblem, ids, max_rows: int = GROUP_ROWS):
+def _state_key(state) -> bytes:
+    return b"".join(a.tobytes() for a in (state.position, state.orientation, state.velocity,
+                                          state.angular_momentum, state.modal))
+
+
+def _keep_velocities(prob: ContactProblem, state, v) -> None:
+    """Remember the row velocities v of `state` (the force stage asks for them next)."""
+    prob.cache["velocities"] = (_state_key(state), v)
+
+
+def _velocities(bodies, state, prob: ContactProblem):
+    got = prob.cache.get("velocities")
+    if got is not None and got[0] == _state_key(state):
+        return got[1]
+    return row_velocities(bodies, state, prob.rows)
+
+
+def _groups(prob: ContactProblem, ids, max_rows: int = GROUP_ROWS, normal_only: bool = False):
     """`ids` (parts) in consecutive groups of at most max_rows rows (a part larger than that
-    alone): dense solves grow with the cube of the rows, the fixed cost of a solve does not."""
+    alone; normal_only: counting the normal rows only): dense solves grow with the cube of the
+    rows, the fixed cost of a solve does not."""
     out, cur, size = [], [], 0
     for i in ids:
         nc, fc = prob.parts[i]
-        r = len(nc) + 2 * len(fc)
+        r = len(nc) + (0 if normal_only else 2 * len(fc))
         if cur and size + r > max_rows:
             out.append(cur)
             cur, size = [], 0
@@ -429,7 +451,7 @@ def _held(Kp, Kv, Ki, K1, e, v0, vt, dx, lo, up, fric, mu, h, friction_model, so
         lam_t, imp_t, lam_n = new_t, new_i, new_n
         # converged, or cycling between stick/slide sets (no progress): the last normal solve is
         # exact for the friction it was given
-        if change <= 1e-4 * scale or (it > 1 and change >= last_change):
+        if change <= STAGGER_TOL * scale or (it > 1 and change >= last_change):
             break
         last_change = change
     return lam_n, lam_t, np.concatenate([np.zeros(nn), imp_t]), None
@@ -466,8 +488,9 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
     mf = len(prob.fric)
     if mf:
         # end position and velocity per held force, end position per start impulse
-        Kp, Kv, Ki = responses(bodies, lin, [(0.5 * h * h, 0.5 * h * h, tr.hold[0]), (h, h, tr.hold[1]),
-                                             (h, h, tr.col_v[0])])
+        # (the end velocity per held force, Kv, only if some part needs the staggered iterations)
+        Kp, Ki = responses(bodies, lin, [(0.5 * h * h, 0.5 * h * h, tr.hold[0]), (h, h, tr.col_v[0])])
+        Kv = None
     else:
         Kp = response(bodies, lin, 0.5 * h * h, 0.5 * h * h, tr.hold[0])
     m = prob.n_contacts
@@ -488,7 +511,7 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
     lam = np.zeros(len(rows))                      # [normal forces, held friction]
     imp = np.zeros(len(rows))                      # friction impulses at the start (tangent rows)
     if mf:
-        slip0 = row_velocities(bodies, state, rows)                          # at the start
+        slip0 = _velocities(bodies, state, prob)                             # at the start
         slip1 = row_velocities(bodies, free, rows)                           # ... and at the end
         moved = at1 - at0                                                    # over the step
     gt = gap_tol if np.isfinite(gap_tol) else 1e-9
@@ -497,8 +520,9 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
     # friction and those whose contacts all stick are solved one by one (the sticking solve
     # decides per part), the rest by the staggered iterations in groups (one set of solver calls
     # for many small parts)
-    plain = [i for i, (_, fc) in enumerate(prob.parts) if not len(fc)]
-    for ids in _groups(prob, plain):
+    # frictionless normal forces of every part first, in groups (the answer for parts without
+    # friction, the start of the others)
+    for ids in _groups(prob, range(len(prob.parts)), normal_only=True):
         _, nc, _, _ = prob.group(ids)
         lam[nc] = solver(Kp.take(nc, 0).take(nc, 1), e[nc], rows.lower[nc], rows.upper[nc])
     sliding = []
@@ -506,14 +530,16 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
                             ("stagger", None)):
         if stage == "stagger":
             ids_list = _groups(prob, sliding)
+            if ids_list:
+                Kv = response(bodies, lin, h, h, tr.hold[1])
         for ids in ids_list:
             sel, nc, fl, mu = prob.group(ids)
             k = len(nc)
             sub = (lambda X: X.take(sel, 0).take(sel, 1))
-            ln, lt, it, held_rows = _held(sub(Kp), sub(Kv), sub(Ki), sub(K1), e[nc], slip0[sel], slip1[sel][k:],
+            ln, lt, it, held_rows = _held(sub(Kp), None if Kv is None else sub(Kv), sub(Ki), sub(K1), e[nc], slip0[sel], slip1[sel][k:],
                                           moved[sel][k:], rows.lower[nc], rows.upper[nc], fl, mu, h,
                                           friction_model, solver, gt, iters,
-                                          lam_n=None if stage == "stick" else lam[nc],
+                                          lam_n=lam[nc],
                                           stick=stage == "stick", stagger=stage == "stagger")
             if lt is None:                     # it does not stick: staggered, with the others
                 lam[nc] = ln
