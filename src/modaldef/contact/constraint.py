@@ -38,9 +38,9 @@ from . import friction as fr
 from .lcp import lstsq_min_norm, polish
 
 STAGGER_TOL = 1e-3        # relative change at which the staggered friction iterations stop
-GROUP_ROWS = 128        # rows of independent parts solved together (see _groups)
-from .rows import (Rows, contact_rows, generalized, linearize, response, responses, row_values,
-                   row_velocities, tangent_basis)
+GROUP_ROWS = 48        # rows of independent parts solved together (see _groups)
+from .rows import (Rows, contact_rows, generalized, linearize, part_responses, row_values, row_velocities,
+                   tangent_basis)
 
 
 @dataclass
@@ -69,6 +69,13 @@ class ContactProblem:
         sel = np.concatenate([nc, nn + fc, nn + mf + fc])
         return sel, nc, np.searchsorted(nc, self.fric[fc]), self.mu[fc]
 
+    def part_rows(self):
+        """[the sorted rows of each part] (normals, then t1, then t2)."""
+        got = self.cache.get("part_rows")
+        if got is None:
+            got = self.cache["part_rows"] = [self.part(i)[0] for i in range(len(self.parts))]
+        return got
+
     def group(self, ids):
         """:meth:`part` for the union of parts `ids`: independent blocks solved as one problem
         (the same answer; one set of solver calls instead of one per part, whose fixed cost is
@@ -89,7 +96,7 @@ def _linear(bodies, state, prob: ContactProblem):
     got = prob.cache.get("linear")
     if got is None or got[0] != key:
         lin = linearize(bodies, state, prob.rows)
-        got = (key, lin, response(bodies, lin, 1.0, 1.0, 1.0))
+        got = (key, lin, part_responses(bodies, lin, [(1.0, 1.0, 1.0)], prob.part_rows())[0])
         prob.cache["linear"] = got
     return got[1], got[2]
 
@@ -193,7 +200,7 @@ def project_penetrations(bodies, state, contacts, joint_rows, solver, slop: floa
     if not np.any(deep):
         return state, False
     lin = linearize(bodies, state, normal)
-    K = response(bodies, lin, 1.0, 1.0, 0.0)
+    K = part_responses(bodies, lin, [(1.0, 1.0, 0.0)], [nc for nc, _ in prob.parts])[0]
     p = np.zeros(nn)
     target = np.zeros(nn)
     target[:m] = -0.9 * slop
@@ -202,7 +209,7 @@ def project_penetrations(bodies, state, contacts, joint_rows, solver, slop: floa
     for nc, _ in prob.parts:
         if not np.any(deep[nc[nc < m]]):
             continue
-        Kp = K.take(nc, 0).take(nc, 1)
+        Kp = K.sub(nc)
         Kp = Kp + 1e-6 * float(np.max(np.diag(Kp))) * np.eye(len(nc))
         p[nc] = solver(Kp, c[nc], normal.lower[nc], normal.upper[nc])
     F, tau, _ = generalized(bodies, lin, p, state.modal.shape[1])
@@ -239,7 +246,7 @@ def velocity_stage(bodies, state, contacts, joint_rows, friction_model: str, sol
     live = [i for i, (nc, _) in enumerate(prob.parts) if np.any(nc >= m) or np.any(v[nc] < -approach_tol)]
     for ids in _groups(prob, live):
         sel, nc, fl, mu = prob.group(ids)
-        Ks, vs, k = K.take(sel, 0).take(sel, 1), v[sel], len(nc)
+        Ks, vs, k = K.sub(sel), v[sel], len(nc)
         lam_n, lam_t = _solve(prob.rows.lower[nc], prob.rows.upper[nc], fl, mu, Ks[:k, :k], vs[:k],
                               Ks[k:, k:], vs[k:], Ks[:k, k:], Ks[k:, :k], friction_model, solver)
         lam[sel] = np.concatenate([lam_n, lam_t])
@@ -489,10 +496,11 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
     if mf:
         # end position and velocity per held force, end position per start impulse
         # (the end velocity per held force, Kv, only if some part needs the staggered iterations)
-        Kp, Ki = responses(bodies, lin, [(0.5 * h * h, 0.5 * h * h, tr.hold[0]), (h, h, tr.col_v[0])])
+        Kp, Ki = part_responses(bodies, lin, [(0.5 * h * h, 0.5 * h * h, tr.hold[0]), (h, h, tr.col_v[0])],
+                                prob.part_rows())
         Kv = None
     else:
-        Kp = response(bodies, lin, 0.5 * h * h, 0.5 * h * h, tr.hold[0])
+        Kp = part_responses(bodies, lin, [(0.5 * h * h, 0.5 * h * h, tr.hold[0])], prob.part_rows())[0]
     m = prob.n_contacts
     at0, at1 = row_values(bodies, state, rows), row_values(bodies, free, rows)   # all rows at once
     # a penetration left by the last step that is shallower than `slop` is held, not pushed out
@@ -524,18 +532,18 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
     # friction, the start of the others)
     for ids in _groups(prob, range(len(prob.parts)), normal_only=True):
         _, nc, _, _ = prob.group(ids)
-        lam[nc] = solver(Kp.take(nc, 0).take(nc, 1), e[nc], rows.lower[nc], rows.upper[nc])
+        lam[nc] = solver(Kp.sub(nc), e[nc], rows.lower[nc], rows.upper[nc])
     sliding = []
     for stage, ids_list in (("stick", [[i] for i, (_, fc) in enumerate(prob.parts) if len(fc)]),
                             ("stagger", None)):
         if stage == "stagger":
             ids_list = _groups(prob, sliding)
             if ids_list:
-                Kv = response(bodies, lin, h, h, tr.hold[1])
+                Kv = part_responses(bodies, lin, [(h, h, tr.hold[1])], prob.part_rows())[0]
         for ids in ids_list:
             sel, nc, fl, mu = prob.group(ids)
             k = len(nc)
-            sub = (lambda X: X.take(sel, 0).take(sel, 1))
+            sub = (lambda X: X.sub(sel))
             ln, lt, it, held_rows = _held(sub(Kp), None if Kv is None else sub(Kv), sub(Ki), sub(K1), e[nc], slip0[sel], slip1[sel][k:],
                                           moved[sel][k:], rows.lower[nc], rows.upper[nc], fl, mu, h,
                                           friction_model, solver, gt, iters,
@@ -579,7 +587,7 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
             dlam = np.zeros(len(rows))
             for r_ in stuck:
                 if len(r_) and np.max(np.abs(miss[r_])) > tight:
-                    dlam[r_] = lstsq_min_norm(Kp.take(r_, 0).take(r_, 1), -miss[r_], 1e-10)
+                    dlam[r_] = lstsq_min_norm(Kp.sub(r_), -miss[r_], 1e-10)
             if np.any(dlam):
                 lam += dlam
                 if not np.any(loose):
@@ -589,12 +597,13 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
                     break
                 again = True
             if np.any(loose):
-                coupled = (Kp[:nn, nn:] @ lam[nn:] + Ki[:nn] @ imp) if mf else np.zeros(nn)
+                coupled = ((Kp @ np.concatenate([np.zeros(nn), lam[nn:]]))[:nn] + (Ki @ imp)[:nn]) if mf \
+                    else np.zeros(nn)
                 en = e + off[:nn]
                 for i in range(len(prob.parts)):
                     nc = prob.parts[i][0]
                     if np.any(loose[nc[nc < m]]):
-                        lam[nc] = solver(Kp.take(nc, 0).take(nc, 1), (en + coupled)[nc], rows.lower[nc], rows.upper[nc])
+                        lam[nc] = solver(Kp.sub(nc), (en + coupled)[nc], rows.lower[nc], rows.upper[nc])
                 again = True
             if not again:
                 break
@@ -602,7 +611,7 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
         # Newton corrections of the joint forces for what the linear response misses (the rotation
         # over the step is not linear in the torque): the joint gap at the end goes to round-off
         jr = np.arange(prob.n_contacts, nn)
-        Kjj = Kp.take(jr, 0).take(jr, 1)
+        Kjj = Kp.sub(jr)
         rj = rows.take(jr)
         for _ in range(2):
             gen = generalized(bodies, lin, lam, n_modes)

@@ -166,6 +166,75 @@ def responses(bodies: BodySet, lin: Linearization, coefs) -> list:
     return out
 
 
+class PartMatrix:
+    """A row response matrix that is block diagonal over independent parts (bodies linked by
+    rows), kept as its dense blocks: a scene of many separate groups would otherwise build, fill
+    and scan an (n_rows, n_rows) matrix that is almost all zeros (quadratic in the bodies).
+
+    blocks: [(rows (k,) sorted global row indices, dense (k, k))]; every row in one block."""
+
+    def __init__(self, n_rows: int, blocks):
+        self.n_rows = n_rows
+        self.blocks = blocks
+        self.block_of = np.full(n_rows, -1, np.int64)
+        self.local = np.zeros(n_rows, np.int64)
+        for i, (r, _) in enumerate(blocks):
+            self.block_of[r] = i
+            self.local[r] = np.arange(len(r))
+
+    def sub(self, rows: np.ndarray, cols: np.ndarray | None = None) -> np.ndarray:
+        """The dense submatrix K[rows][:, cols] (cols default rows)."""
+        rows = np.asarray(rows, np.int64)
+        cols = rows if cols is None else np.asarray(cols, np.int64)
+        br, bc = self.block_of[rows], self.block_of[cols]
+        if len(rows) and len(cols) and br.min() == br.max() == bc.min() == bc.max():
+            B = self.blocks[int(br[0])][1]
+            return B.take(self.local[rows], 0).take(self.local[cols], 1)
+        out = np.zeros((len(rows), len(cols)))
+        for b in np.unique(br):
+            i = np.nonzero(br == b)[0]
+            j = np.nonzero(bc == b)[0]
+            if len(j):
+                B = self.blocks[int(b)][1]
+                out[np.ix_(i, j)] = B.take(self.local[rows[i]], 0).take(self.local[cols[j]], 1)
+        return out
+
+    def __matmul__(self, x: np.ndarray) -> np.ndarray:
+        out = np.zeros(self.n_rows)
+        for r, B in self.blocks:
+            out[r] = B @ x[r]
+        return out
+
+    def dense(self) -> np.ndarray:
+        out = np.zeros((self.n_rows, self.n_rows))
+        for r, B in self.blocks:
+            out[np.ix_(r, r)] = B
+        return out
+
+
+def part_responses(bodies: BodySet, lin: Linearization, coefs, part_rows) -> list:
+    """:func:`responses` as :class:`PartMatrix` over the parts `part_rows` (each the sorted global
+    rows of one part; each body's rows lie in one part)."""
+    n = lin.n_rows
+    where = np.full(n, -1, np.int64)
+    local = np.zeros(n, np.int64)
+    for i, r in enumerate(part_rows):
+        where[r] = i
+        local[r] = np.arange(len(r))
+    blocks = [[np.zeros((len(r), len(r))) for r in part_rows] for _ in coefs]
+    for b, (sel, _, Jt, Jr, Jm) in lin.entries.items():
+        Tt = Jt @ Jt.T / bodies.mass[b]
+        Tr = Jr @ lin.Iw[b] @ Jr.T
+        p = int(where[sel[0]])
+        loc = local[sel]
+        ix = np.ix_(loc, loc)
+        s = bodies.modes_of(b)
+        for out, (c_t, c_r, c_m) in zip(blocks, coefs):
+            gm = c_m[s] if isinstance(c_m, np.ndarray) else c_m
+            out[p][ix] += c_t * Tt + c_r * Tr + (Jm * gm) @ Jm.T
+    return [PartMatrix(n, list(zip(part_rows, bl))) for bl in blocks]
+
+
 def generalized(bodies: BodySet, lin: Linearization, lam: np.ndarray, n_modes: int):
     """(F (n_bodies, 3), tau (n_bodies, 3), g (n_modes_total,)) of multipliers lam (n_rows,)."""
     B = bodies.n_bodies
