@@ -80,64 +80,73 @@ def clamped(K: np.ndarray, c: np.ndarray, radius: np.ndarray, alpha: float | Non
         return np.zeros(0)
     cap = np.maximum(radius, 0.0)
     slide = cap <= 0
-    out = np.zeros((m, 2))
+    out = np.zeros(2 * m)                                    # [t1 of each contact, t2 of each]
+    c1, c2 = c[:m], c[m:]
     # contacts slipping ten times faster than their budget could stop on its own slide from the start
-    i = np.arange(m)
-    stiff = K[i, i] + K[m + i, m + i]                        # >= the 2x2 block's largest eigenvalue
-    speed = np.hypot(c[:m], c[m:])
+    d = np.diagonal(K)
+    stiff = d[:m] + d[m:]                                    # >= the 2x2 block's largest eigenvalue
+    speed = np.hypot(c1, c2)
     sure = ~slide & (speed > 10.0 * cap * stiff)
-    if np.any(sure):
-        out[sure] = -np.stack([c[:m][sure], c[m:][sure]], axis=1) / speed[sure, None] * cap[sure, None]
+    if sure.any():
+        k = cap[sure] / speed[sure]
+        out[:m][sure] = -c1[sure] * k
+        out[m:][sure] = -c2[sure] * k
         slide |= sure
+    Kout = K @ out if sure.any() else None                   # the slip the sliding forces make
     for round_ in range(rounds):
         stick = np.nonzero(~slide)[0]
-        if not len(stick):
+        ns = len(stick)
+        if not ns:
             break
         rows = np.concatenate([stick, m + stick])
-        flat = np.concatenate([out[:, 0], out[:, 1]])
-        rhs = -(c[rows] + K[rows] @ flat)
+        rhs = -(c[rows] + Kout[rows]) if Kout is not None else -c[rows]
         star = _pinv_solve(K.take(rows, 0).take(rows, 1), rhs)
-        s2 = np.stack([star[:len(stick)], star[len(stick):]], axis=1)
-        mag = np.hypot(s2[:, 0], s2[:, 1])
-        over = mag > cap[stick] * (1 + 1e-9)
-        if not np.any(over):
-            out[stick] = s2
+        s1, s2 = star[:ns], star[ns:]
+        mag = np.hypot(s1, s2)
+        cs = cap[stick]
+        over = mag > cs * (1 + 1e-9)
+        if not over.any():
+            out[stick], out[m + stick] = s1, s2
             break
         if round_ == rounds - 1:
             # out of rounds: the rest keep their no-slip forces, clamped to their disks
-            scale = np.where(over, cap[stick] / np.maximum(mag, 1e-300), 1.0)
-            out[stick] = s2 * scale[:, None]
+            scale = np.where(over, cs / np.maximum(mag, 1e-300), 1.0)
+            out[stick], out[m + stick] = s1 * scale, s2 * scale
             slide[stick[over]] = True
             break
         # the contacts furthest outside their disk slide first (the others may then stick): those
         # beyond the geometric mean of 1 and the largest excess, so a few rounds settle many contacts
-        ratio = mag / np.maximum(cap[stick], 1e-300)
-        worst = stick[over & (ratio >= np.sqrt(np.max(ratio[over])))]
-        v2 = np.stack([c[worst], c[m + worst]], axis=1)
-        speed = np.linalg.norm(v2, axis=1)
-        j = np.searchsorted(stick, worst)
+        ratio = mag / np.maximum(cs, 1e-300)
+        pick = over & (ratio >= np.sqrt(ratio[over].max()))
+        worst = stick[pick]
+        v1, v2 = c1[worst], c2[worst]
+        sp = np.hypot(v1, v2)
         # sliding: the budget against the predicted slip (the no-slip direction when it is not moving)
-        dirn = np.where(speed[:, None] > 0, -v2 / np.maximum(speed, 1e-300)[:, None],
-                        s2[j] / np.maximum(mag[j], 1e-300)[:, None])
-        out[worst] = dirn * cap[worst][:, None]
+        moving = sp > 0
+        den = np.where(moving, -sp, mag[pick])
+        den = np.where(den == 0, 1.0, den)
+        w1 = np.where(moving, v1, s1[pick]) / den
+        w2 = np.where(moving, v2, s2[pick]) / den
+        out[worst], out[m + worst] = w1 * cap[worst], w2 * cap[worst]
         slide[worst] = True
-    flat = np.concatenate([out[:, 0], out[:, 1]])
+        Kout = K @ out
     sl = np.nonzero(slide & (cap > 0))[0]
     if len(sl):
         # never reverse a sliding contact's slip: along its force, the slip it is left with must
         # not point the same way as the force (cut the force back to the one that stops it there)
-        r = c + K @ flat
-        f2 = out[sl]
-        mag = np.linalg.norm(f2, axis=1)
-        d = f2 / np.maximum(mag, 1e-300)[:, None]
-        along = d[:, 0] * r[sl] + d[:, 1] * r[m + sl]
-        kdd = (d[:, 0] ** 2 * K[sl, sl] + 2 * d[:, 0] * d[:, 1] * K[sl, m + sl] + d[:, 1] ** 2 * K[m + sl, m + sl])
+        r = c + K @ out
+        f1, f2 = out[sl], out[m + sl]
+        mag = np.hypot(f1, f2)
+        inv = 1.0 / np.maximum(mag, 1e-300)
+        d1, d2 = f1 * inv, f2 * inv
+        along = d1 * r[sl] + d2 * r[m + sl]
+        kdd = d1 * d1 * K[sl, sl] + 2 * d1 * d2 * K[sl, m + sl] + d2 * d2 * K[m + sl, m + sl]
         cut = (along > 0) & (kdd > 0)
-        if np.any(cut):
+        if cut.any():
             new = np.maximum(mag - along / np.maximum(kdd, 1e-300), 0.0)
-            out[sl[cut]] = d[cut] * new[cut][:, None]
-            flat = np.concatenate([out[:, 0], out[:, 1]])
-    return no_gain(K, c, flat, alpha)
+            sc_ = sl[cut]
+            out[sc_], out[m + sc_] = d1[cut] * new[cut], d2[cut] * new[cut]
+    return no_gain(K, c, out, alpha)
 
 
 def polygon(n_facets: int = 32) -> np.ndarray:
