@@ -520,7 +520,7 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
     imp = np.zeros(len(rows))                      # friction impulses at the start (tangent rows)
     if mf:
         slip0 = _velocities(bodies, state, prob)                             # at the start
-        slip1 = row_velocities(bodies, free, rows)                           # ... and at the end
+        slip1 = None                            # ... and at the end (when some part slides)
         moved = at1 - at0                                                    # over the step
     gt = gap_tol if np.isfinite(gap_tol) else 1e-9
     stuck, stuck_nc = [], []                       # rows held in place by each stuck part
@@ -540,11 +540,13 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
             ids_list = _groups(prob, sliding)
             if ids_list:
                 Kv = part_responses(bodies, lin, [(h, h, tr.hold[1])], prob.part_rows())[0]
+                slip1 = row_velocities(bodies, free, rows)
         for ids in ids_list:
             sel, nc, fl, mu = prob.group(ids)
             k = len(nc)
             sub = (lambda X: X.sub(sel))
-            ln, lt, it, held_rows = _held(sub(Kp), None if Kv is None else sub(Kv), sub(Ki), sub(K1), e[nc], slip0[sel], slip1[sel][k:],
+            ln, lt, it, held_rows = _held(sub(Kp), None if Kv is None else sub(Kv), sub(Ki), sub(K1), e[nc], slip0[sel],
+                                          None if slip1 is None else slip1[sel][k:],
                                           moved[sel][k:], rows.lower[nc], rows.upper[nc], fl, mu, h,
                                           friction_model, solver, gt, iters,
                                           lam_n=lam[nc],

@@ -222,9 +222,11 @@ def part_responses(bodies: BodySet, lin: Linearization, coefs, part_rows) -> lis
         where[r] = i
         local[r] = np.arange(len(r))
     blocks = [[np.zeros((len(r), len(r))) for r in part_rows] for _ in coefs]
+    rigid = lin.__dict__.setdefault("_rigid", {})        # the rigid products, made once per linearization
     for b, (sel, _, Jt, Jr, Jm) in lin.entries.items():
-        Tt = Jt @ Jt.T / bodies.mass[b]
-        Tr = Jr @ lin.Iw[b] @ Jr.T
+        if b not in rigid:
+            rigid[b] = (Jt @ Jt.T / bodies.mass[b], Jr @ lin.Iw[b] @ Jr.T)
+        Tt, Tr = rigid[b]
         p = int(where[sel[0]])
         loc = local[sel]
         ix = np.ix_(loc, loc)

@@ -48,20 +48,27 @@ def free_rotation(bodies: BodySet, q: np.ndarray, L: np.ndarray, h: float) -> np
     qp = quat.multiply(q, Qq)                        # principal frame -> world
     R = quat.to_matrix(qp)
     pi = np.einsum("bji,bj->bi", R, L)              # principal-frame angular momentum
-    r = np.zeros_like(q)
-    r[:, 0] = 1.0
-    e = np.zeros_like(q)
+    # r = r e for each split rotation e = (cos t/2, sin t/2 along one axis), written out
+    rw, rx, ry, rz = (np.ones(len(q)), np.zeros(len(q)), np.zeros(len(q)), np.zeros(len(q)))
+    p0, p1, p2 = pi[:, 0].copy(), pi[:, 1].copy(), pi[:, 2].copy()
     for axis, frac in _SPLIT:
-        theta = pi[:, axis] * (frac * h) / I[:, axis]
-        e[:] = 0.0
-        e[:, 0] = np.cos(0.5 * theta)
-        e[:, 1 + axis] = np.sin(0.5 * theta)
-        r = quat.multiply(r, e)
-        c, s = np.cos(theta), np.sin(theta)
-        j, k = (axis + 1) % 3, (axis + 2) % 3
-        pj, pk = pi[:, j].copy(), pi[:, k]
-        pi[:, j] = c * pj + s * pk
-        pi[:, k] = -s * pj + c * pk
+        pa = (p0, p1, p2)[axis]
+        theta = pa * (frac * h) / I[:, axis]
+        c, s = np.cos(0.5 * theta), np.sin(0.5 * theta)
+        if axis == 0:
+            rw, rx, ry, rz = rw * c - rx * s, rx * c + rw * s, ry * c + rz * s, rz * c - ry * s
+        elif axis == 1:
+            rw, rx, ry, rz = rw * c - ry * s, rx * c - rz * s, ry * c + rw * s, rz * c + rx * s
+        else:
+            rw, rx, ry, rz = rw * c - rz * s, rx * c + ry * s, ry * c - rx * s, rz * c + rw * s
+        ct, st = np.cos(theta), np.sin(theta)
+        if axis == 0:
+            p1, p2 = ct * p1 + st * p2, -st * p1 + ct * p2
+        elif axis == 1:
+            p2, p0 = ct * p2 + st * p0, -st * p2 + ct * p0
+        else:
+            p0, p1 = ct * p0 + st * p1, -st * p0 + ct * p1
+    r = np.stack([rw, rx, ry, rz], axis=1)
     return quat.normalize(quat.multiply(quat.multiply(qp, r), bodies.principal_quat_conj))
 
 
