@@ -137,30 +137,6 @@ class SceneViewer(ViserApp):
             rest = tick - (time.perf_counter() - now)
             self._stop.wait(max(rest, YIELD))               # behind or not, let the other threads in
 
-    def _frame_loop(self) -> None:
-        """Push the latest surfaces at `fps`, and refresh the stats panel twice a second."""
-        period = 1.0 / self.fps
-        last_serial, next_stats = -1, 0.0
-        while not self._stop.is_set():
-            t0 = time.perf_counter()
-            try:
-                frame = self.controller.frame()
-                if frame.serial != last_serial:
-                    last_serial = frame.serial
-                    if self._push(frame):
-                        self.controller.note_frame(time.perf_counter() - t0)
-                if t0 >= next_stats:
-                    self._update_stats()
-                    next_stats = t0 + 0.5
-            except Exception as exc:  # keep drawing through one bad frame, but say so
-                if self._stop.is_set() or self.server is None:
-                    return
-                warnings.warn(f"viewer frame failed: {type(exc).__name__}: {exc}", ModaldefWarning)
-                self._stop.wait(0.5)
-            rest = period - (time.perf_counter() - t0)
-            if rest > 0:
-                self._stop.wait(rest)
-
     # ---- scene -------------------------------------------------------------------------
     def _setup_view(self) -> None:
         s, c = self.server, self.controller

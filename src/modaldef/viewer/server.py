@@ -12,11 +12,9 @@ from __future__ import annotations
 
 import math
 import time
-import warnings
 
 import numpy as np
 
-from ..errors import ModaldefWarning
 from ..model import ModalModel
 from .controller import DRAG_MODES, PIN_MODIFIER, ViewerController
 from .drawing import colormap, coloured_mesh_glb, tet_edges
@@ -70,30 +68,6 @@ class Viewer(ViserApp):
             self.controller.advance(now - last)
             last = now
             rest = tick - (time.perf_counter() - now)
-            if rest > 0:
-                self._stop.wait(rest)
-
-    def _frame_loop(self) -> None:
-        """Push the latest positions at `fps`, and refresh the stats panel twice a second."""
-        period = 1.0 / self.fps
-        last_serial, next_stats = -1, 0.0
-        while not self._stop.is_set():
-            t0 = time.perf_counter()
-            try:
-                frame = self.controller.frame()
-                if frame.serial != last_serial:
-                    last_serial = frame.serial
-                    if self._push(frame):
-                        self.controller.note_frame(time.perf_counter() - t0)
-                if t0 >= next_stats:
-                    self._update_stats()
-                    next_stats = t0 + 0.5
-            except Exception as exc:  # keep drawing through one bad frame, but say so
-                if self._stop.is_set() or self.server is None:
-                    return
-                warnings.warn(f"viewer frame failed: {type(exc).__name__}: {exc}", ModaldefWarning)
-                self._stop.wait(0.5)
-            rest = period - (time.perf_counter() - t0)
             if rest > 0:
                 self._stop.wait(rest)
 

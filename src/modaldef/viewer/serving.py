@@ -1,8 +1,9 @@
 """What both browser viewers share: the viser server, a simulation thread and a frame thread.
 
 A subclass sets up its fields, calls ``_init_serving`` and provides ``_build()`` (scene and GUI,
-called once the server runs), ``_sim_loop()`` and ``_frame_loop()`` (run in their own threads
-until ``_stop`` is set).
+called once the server runs), ``_sim_loop()`` (run in its own thread until ``_stop`` is set),
+and ``_push(frame)`` / ``_update_stats()`` for the shared frame loop; its ``controller`` has
+``frame()`` (with a ``serial``) and ``note_frame(seconds)``.
 """
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import contextlib
 import io
 import math
 import threading
+import time
 import warnings
 
 from ..errors import ModaldefError, ModaldefWarning
@@ -48,7 +50,30 @@ class ViserApp:
         raise NotImplementedError
 
     def _frame_loop(self) -> None:
-        raise NotImplementedError
+        """Push the controller's latest frame at `fps` (when it changed), refresh the stats panel twice a
+        second; the subclass provides _push(frame) -> bool and _update_stats()."""
+        period = 1.0 / self.fps
+        last_serial, next_stats = -1, 0.0
+        while not self._stop.is_set():
+            t0 = time.perf_counter()
+            try:
+                frame = self.controller.frame()
+                if frame.serial != last_serial:
+                    last_serial = frame.serial
+                    if self._push(frame):
+                        self.controller.note_frame(time.perf_counter() - t0)
+                if t0 >= next_stats:
+                    self._update_stats()
+                    next_stats = t0 + 0.5
+            except Exception as exc:  # keep drawing through one bad frame, but say so
+                if self._stop.is_set() or self.server is None:
+                    return
+                warnings.warn(f"viewer frame failed: {type(exc).__name__}: {exc}", ModaldefWarning)
+                self._stop.wait(0.5)
+            rest = period - (time.perf_counter() - t0)
+            if rest > 0:
+                self._stop.wait(rest)
+
 
     @property
     def url(self) -> str:
