@@ -244,7 +244,7 @@ def velocity_stage(bodies, state, contacts, joint_rows, friction_model: str, sol
     lam = np.zeros(len(prob.rows))
     # the parts where something approaches (or with joints), solved in groups of bounded size
     live = [i for i, (nc, _) in enumerate(prob.parts) if np.any(nc >= m) or np.any(v[nc] < -approach_tol)]
-    for ids in _groups(prob, live):
+    for ids in _groups(prob, live, normal_only=True):
         sel, nc, fl, mu = prob.group(ids)
         Ks, vs, k = K.sub(sel), v[sel], len(nc)
         lam_n, lam_t = _solve(prob.rows.lower[nc], prob.rows.upper[nc], fl, mu, Ks[:k, :k], vs[:k],
@@ -537,7 +537,7 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
     for stage, ids_list in (("stick", [[i] for i, (_, fc) in enumerate(prob.parts) if len(fc)]),
                             ("stagger", None)):
         if stage == "stagger":
-            ids_list = _groups(prob, sliding)
+            ids_list = _groups(prob, sliding, normal_only=True)
             if ids_list:
                 Kv = part_responses(bodies, lin, [(h, h, tr.hold[1])], prob.part_rows())[0]
                 slip1 = row_velocities(bodies, free, rows)
