@@ -14,6 +14,7 @@ import numpy as np
 
 from ..errors import ModaldefError
 from ..fileio import atomic_savez
+from ..viz.camera import frame_box
 
 PALETTE = np.array([[0.85, 0.42, 0.30], [0.30, 0.55, 0.85], [0.45, 0.75, 0.40], [0.90, 0.75, 0.30],
                     [0.65, 0.45, 0.80], [0.35, 0.75, 0.75]])
@@ -26,27 +27,9 @@ def save_npz(path, rec: dict) -> Path:
 
 def _camera(rec: dict, spec: dict):
     """(eye, target, up, fov) framing every body over the whole run."""
-    cam = spec.get("camera", {}) if spec else {}
-    up = np.array(cam.get("up") or (-np.asarray(spec.get("gravity", [0, 0, -1])) if spec else [0, 0, 1]), float)
-    if np.linalg.norm(up) == 0:
-        up = np.array([0, 0, 1.0])
-    up /= np.linalg.norm(up)
     n_bodies = len(rec["body_masses"])
     pts = np.concatenate([rec[f"vertices_{b}"].reshape(-1, 3) for b in range(n_bodies)])
-    lo, hi = np.percentile(pts, 1, axis=0), np.percentile(pts, 99, axis=0)
-    target = np.array(cam["target"], float) if cam.get("target") else 0.5 * (lo + hi)
-    fov = float(cam.get("fov") or 40.0)
-    if cam.get("position"):
-        eye = np.array(cam["position"], float)
-    else:
-        radius = 0.5 * np.linalg.norm(hi - lo) + 1e-3
-        side = np.cross(up, [1.0, 0, 0]) if abs(up[0]) < 0.9 else np.cross(up, [0, 1.0, 0])
-        side /= np.linalg.norm(side)
-        fwd = np.cross(side, up)
-        view = -0.75 * fwd + 0.45 * side + 0.45 * up
-        view /= np.linalg.norm(view)
-        eye = target + view * radius / np.tan(np.radians(fov) / 2) * 1.15
-    return eye, target, up, fov
+    return frame_box(spec, np.percentile(pts, 1, axis=0), np.percentile(pts, 99, axis=0), distance=1.15)
 
 
 def _project(P, eye, target, up, fov, w, h):

@@ -18,6 +18,7 @@ import numpy as np
 
 from ..errors import ModaldefWarning
 from .scene_controller import POKE_SPEED, YIELD, SceneController
+from ..viz.camera import frame_box
 from .serving import ViserApp
 
 PALETTE = [(235, 150, 90), (90, 150, 235), (120, 200, 110), (230, 200, 80), (200, 110, 200), (90, 200, 200)]
@@ -56,10 +57,6 @@ def nice_step(x: float) -> float:
 def frame_camera(scene, spec: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """(eye, target, up, fov [deg]) that frame every body at the start, with its footprint on the
     grounds below it; the scene's [camera] keys win where given."""
-    cam = spec.get("camera", {}) or {}
-    g = np.asarray(spec.get("gravity", [0, 0, -9.81]), float)
-    up = np.asarray(cam.get("up") or (-g if np.linalg.norm(g) > 0 else [0, 0, 1.0]), float)
-    up = up / np.linalg.norm(up) if np.linalg.norm(up) > 0 else np.array([0.0, 0.0, 1.0])
     pts = np.concatenate([scene.vertices(b) for b in range(scene.n_bodies)])
     lo, hi = pts.min(0), pts.max(0)
     size = float(np.linalg.norm(hi - lo)) or 1.0
@@ -69,20 +66,7 @@ def frame_camera(scene, spec: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray,
         if 0 <= d.min() < 3 * size:
             shown.append(pts - d[:, None] * gr.normal[None, :])
     pts = np.concatenate(shown)
-    lo, hi = pts.min(0), pts.max(0)
-    target = np.asarray(cam["target"], float) if cam.get("target") else 0.5 * (lo + hi)
-    fov = float(cam.get("fov") or 40.0)
-    if cam.get("position"):
-        eye = np.asarray(cam["position"], float)
-    else:
-        radius = 0.5 * float(np.linalg.norm(hi - lo)) + 1e-3
-        side = np.cross(up, [1.0, 0, 0]) if abs(up[0]) < 0.9 else np.cross(up, [0, 1.0, 0])
-        side /= np.linalg.norm(side)
-        fwd = np.cross(side, up)
-        view = -0.75 * fwd + 0.45 * side + 0.45 * up
-        view /= np.linalg.norm(view)
-        eye = target + view * radius / math.tan(math.radians(fov) / 2) * 1.5
-    return eye, target, up, fov
+    return frame_box(spec, pts.min(0), pts.max(0), distance=1.5)
 
 
 class SceneViewer(ViserApp):
