@@ -1,40 +1,162 @@
-"""Object-object tunnelling: the speed limit of body-body contact for thin bodies.
+"""Object-object tunnelling: thin and fast bodies do not pass through each other.
 
 Body pairs are checked for overlap at the end of each (sub)step, and a point found inside the other
-body is backed up to the time it first touched (grounds are planes and are never crossed).  Two
-thin bodies are caught as long as one step's relative travel leaves some of their points inside
-each other: safely below half their combined thickness along the motion.  A relative travel of
-more than both thicknesses in one step can carry one through the other unseen (no swept or
-conservative-advancement test between bodies yet); the second test records that limit."""
+body is backed up to the time it first touched (grounds are planes and are never crossed).  On its
+own that catches two thin bodies only while one step's relative travel leaves some of their points
+inside each other (safely below half their combined thickness along the motion).  A pair whose
+relative travel over a sub-step could exceed a third of the thinner body's thickness (a bound from
+the velocities, spins and modal energies, not an estimate) and whose swept boxes meet is also
+tested at samples inside the sub-step, spaced by that third, and backed up to the first touch from
+the first sample that shows a crossing.
+
+Remaining limits: at most `max_sweep_samples` (64) samples a sub-step, so relative travel beyond
+about 21 thicknesses per sub-step can still tunnel; the thickness is the rest surface's smallest
+width over a few directions, so a thin part of a thick body (a fin) is sampled too coarsely; a
+crossing is seen through a vertex inside the other body, so an edge-through-edge crossing with no
+vertex inside, or a corner that clips less than a sample spacing, is missed (as at the end of a
+step); penalty contact has no back-up and no swept test.
+"""
 from __future__ import annotations
 
+import dataclasses
+import sys
+
+import numpy as np
 import pytest
 
+from modaldef.rigid import quaternion as quat
 from modaldef.scene import Scene
 
 from .helpers import box, scene
 
 PLATE = "box:0.3,0.3,0.02:3,3,1"        # 2 cm thick
+CUBE = "box:0.04,0.04,0.04:2,2,2"       # 4 cm
 DT = 1e-3
+STEP = sys.modules["modaldef.scene.step"]
 
 
-def _plates(speed):
+def _plates(speed, swept=True):
     a = box([0, 0, 0], shape=PLATE, friction=0.0, modes=6)
     b = box([0, 0, 0.1], shape=PLATE, velocity=[0, 0, -speed], friction=0.0, modes=6)
     sc = Scene.from_dict(scene([a, b], ground=False, gravity=[0, 0, 0], dt=DT))
+    sc.world = dataclasses.replace(sc.world, swept=swept)
+    backups = 0
     for _ in range(int(0.3 / (speed * DT)) + 20):
         sc.step()
-    return sc
+        backups += sc.info.n_backups
+    return sc, backups
 
 
 def test_thin_plates_collide_below_half_their_thickness_per_step():
-    sc = _plates(20.0)                     # 20 mm a step: half the 40 mm they have together
+    sc, _ = _plates(20.0)                  # 20 mm a step: half the 40 mm they have together
     assert sc.positions[1, 2] - sc.positions[0, 2] >= 0.02 - 1e-3     # B stayed on top of A
     assert sc.velocities[1, 2] - sc.velocities[0, 2] >= -1e-6          # and no longer approaches
 
 
-@pytest.mark.xfail(strict=True, reason="known limit: no swept test between bodies; a relative travel "
-                                        "of more than both thicknesses in one step passes through")
-def test_thin_plates_tunnel_beyond_both_thicknesses_per_step():
-    sc = _plates(150.0)                    # 150 mm a step against 40 mm of plates
-    assert sc.positions[1, 2] - sc.positions[0, 2] >= 0.02 - 1e-3
+@pytest.mark.parametrize("speed", [150.0, 400.0])
+def test_thin_plates_collide_beyond_both_thicknesses_per_step(speed):
+    # 150 and 400 mm a step against 40 mm of plates: no end of a step sees them overlap
+    sc, _ = _plates(speed, swept=False)
+    assert sc.positions[1, 2] - sc.positions[0, 2] < -0.5                # without the sweep: through
+    sc, backups = _plates(speed)
+    assert backups >= 1
+    assert sc.positions[1, 2] - sc.positions[0, 2] >= 0.02 - 1e-3     # B stayed on top of A
+    assert sc.velocities[1, 2] - sc.velocities[0, 2] >= -1e-6          # and no longer approaches
+
+
+def _cube_at_plate(v_normal, v_tangent, tilt_deg, swept=True, steps=25, offset=0.0):
+    """A 4 cm cube shot at a 2 cm plate tilted by tilt_deg about x, with velocity v_normal [m/s]
+    into it and v_tangent along it (x), aimed to touch the plate's centre (shifted by `offset` [m]
+    along the normal) 0.4 ms after the start.  Stiff bodies (1 GPa: waves at 1000 m/s, well above
+    the impact speeds), frictionless, no gravity, no ground.  Returns (scene, its plate normals and
+    the cube's heights over the plate's mid-plane at each step's end, back-ups, momenta)."""
+    q = quat.from_rotation_vector(np.array([np.radians(tilt_deg), 0.0, 0.0]))
+    R = quat.to_matrix(q)
+    n, t = R @ [0, 0, 1.0], R @ [1.0, 0, 0]
+    v = -v_normal * n + v_tangent * t
+    start = (0.03 + offset) * n - 0.4e-3 * v                # 0.03: the plate's and cube's half widths
+    bodies = [box([0, 0, 0], shape=PLATE, friction=0.0, young=1e9, orientation=q.tolist()),
+              box(start.tolist(), shape=CUBE, velocity=v.tolist(), friction=0.0, young=1e9)]
+    sc = Scene.from_dict(scene(bodies, ground=False, gravity=[0, 0, 0], dt=DT))
+    sc.world = dataclasses.replace(sc.world, swept=swept)
+    momenta, heights, backups = [sc.masses @ sc.velocities], [], 0
+    for _ in range(steps):
+        sc.step()
+        backups += sc.info.n_backups
+        normal = quat.to_matrix(sc.orientations[0]) @ [0, 0, 1.0]
+        heights.append(normal @ (sc.positions[1] - sc.positions[0]))
+        momenta.append(sc.masses @ sc.velocities)
+    return sc, np.array(heights), backups, np.array(momenta)
+
+
+@pytest.mark.parametrize("v_normal,v_tangent,tilt", [(250, 0, 0), (200, 100, 30), (300, -50, 75),
+                                                     (150, 150, 120)])
+def test_fast_cube_bounces_off_a_thin_plate_at_an_angle(v_normal, v_tangent, tilt):
+    # 150-300 mm a step into 2 cm of plate (face on, then sideways into tilted plates): without
+    # the swept test the cube ends up far behind the plate
+    _, heights, _, _ = _cube_at_plate(v_normal, v_tangent, tilt, swept=False)
+    assert heights[-1] < -1.0
+    sc, heights, backups, _ = _cube_at_plate(v_normal, v_tangent, tilt)
+    assert backups >= 1
+    # never through the plate: the cube's centre stays the two half widths above its mid-plane
+    # (less the penetration tolerance), and at the end it moves away from the plate
+    assert heights.min() >= 0.03 - 2 * sc.world.penetration_tolerance
+    normal = quat.to_matrix(sc.orientations[0]) @ [0, 0, 1.0]
+    assert normal @ (sc.velocities[1] - sc.velocities[0]) > 0
+
+
+def test_momentum_is_conserved_across_a_caught_impact():
+    # frictionless, no gravity, no ground: the impulses and held forces of the caught impact act
+    # equally and oppositely on the two bodies, the back-ups and position corrections change no
+    # velocity
+    sc, heights, backups, momenta = _cube_at_plate(200, 100, 30)
+    assert backups >= 1 and heights.min() > 0.02
+    scale = float(np.sum(sc.masses * np.linalg.norm(sc.velocities, axis=1))) + np.linalg.norm(momenta[0])
+    assert np.max(np.linalg.norm(momenta - momenta[0], axis=1)) <= 1e-6 * scale
+
+
+def _sample_count(monkeypatch):
+    """Count the swept test's samples inside sub-steps (its geometries of some bodies only)."""
+    calls = [0]
+    inner = STEP.geometry
+
+    def counted(bodies, cm, state, only=None):
+        calls[0] += only is not None
+        return inner(bodies, cm, state, only)
+
+    monkeypatch.setattr(STEP, "geometry", counted)
+    return calls
+
+
+@pytest.mark.parametrize("case", ["over the face", "past the edge"])
+def test_a_fast_close_pass_is_not_backed_up(case, monkeypatch):
+    # 100 m/s past the plate, 3 mm clear of its face (both tilted 45 degrees: the bounding boxes
+    # overlap all the way) or of its edge: the swept test samples the sub-steps (the pair is fast
+    # and close) but finds nothing, and the motion is the same as without it, bit for bit
+    tilt = 45.0 if case == "over the face" else 0.0
+    q = quat.from_rotation_vector(np.array([np.radians(tilt), 0.0, 0.0]))
+    R = quat.to_matrix(q)
+    if case == "over the face":
+        start, v = (0.01 + 0.02 + 0.003) * R[:, 2] - 0.3 * R[:, 1], 100.0 * R[:, 1]
+    else:
+        start, v = np.array([0.15 + 0.02 + 0.003, 0.0, 0.3]), np.array([0, 0, -100.0])
+
+    def run(swept):
+        bodies = [box([0, 0, 0], shape=PLATE, friction=0.0, young=1e9, orientation=q.tolist()),
+                  box(start.tolist(), shape=CUBE, velocity=v.tolist(), friction=0.0, young=1e9,
+                      orientation=q.tolist())]
+        sc = Scene.from_dict(scene(bodies, ground=False, gravity=[0, 0, 0], dt=DT))
+        sc.world = dataclasses.replace(sc.world, swept=swept)
+        out, backups = [], 0
+        for _ in range(8):
+            sc.step()
+            backups += sc.info.n_backups
+            out.append(np.concatenate([sc.positions.ravel(), sc.velocities.ravel(), sc.orientations.ravel()]))
+        return np.array(out), backups
+
+    samples = _sample_count(monkeypatch)
+    with_sweep, backups = run(True)
+    assert samples[0] > 0 and backups == 0
+    without, _ = run(False)
+    assert np.array_equal(with_sweep, without)
+    assert np.allclose(with_sweep[-1][3:6], start + 8 * DT * v)    # it flew straight by

@@ -15,6 +15,7 @@ from .aabb import AABBTree, build_tree, face_boxes, leaf_boxes_stack, query_pair
 from .cluster import cluster
 from .contacts import Contacts
 from .narrow import Surface, SurfaceTopology, surface_topology, vertex_face_gaps
+from .sweep import SweepBounds, sweep_bounds
 
 
 @dataclass(frozen=True)
@@ -51,6 +52,7 @@ class CollisionModel:
     body_pairs: bool = True
     group_of: np.ndarray = None       # (n_bodies,) group index
     slot_of: np.ndarray = None        # (n_bodies,) index inside the group
+    sweep: SweepBounds | None = None  # per-body constants of the swept test (None: no swept test)
 
     def tree(self, b: int) -> AABBTree:
         return self.groups[int(self.group_of[b])].tree
@@ -83,7 +85,7 @@ def collision_model(bodies: BodySet, grounds=(), body_pairs: bool = True) -> Col
                                    2.0 * float(np.max(hi - lo))))
         group_of[ids] = g
         slot_of[ids] = np.arange(len(ids))
-    return CollisionModel(tuple(groups), tuple(grounds), body_pairs, group_of, slot_of)
+    return CollisionModel(tuple(groups), tuple(grounds), body_pairs, group_of, slot_of, sweep_bounds(bodies))
 
 
 @dataclass
@@ -122,17 +124,24 @@ class Geometry:
         return self._surfaces[b]
 
 
-def geometry(bodies: BodySet, cm: CollisionModel, state: State) -> Geometry:
+def geometry(bodies: BodySet, cm: CollisionModel, state: State, only: np.ndarray | None = None) -> Geometry:
     """Deformed world surfaces of `state`: per group of bodies sharing a surface, the modal
     displacements of all its bodies in one float32 product, then one batched rotation; root boxes
-    from the vertices (the trees are refit only where root boxes meet, :meth:`Geometry.boxes`)."""
+    from the vertices (the trees are refit only where root boxes meet, :meth:`Geometry.boxes`).
+    only: (n_bodies,) bool, the bodies to deform (the others get no vertices and NaN root boxes,
+    which meet nothing)."""
     R = quat.to_matrix(state.orientation)
     B = bodies.n_bodies
     verts = [None] * B
-    root_lo, root_hi = np.empty((B, 3)), np.empty((B, 3))
+    if only is None:
+        root_lo, root_hi = np.empty((B, 3)), np.empty((B, 3))
+    else:
+        root_lo, root_hi = np.full((B, 3), np.nan), np.full((B, 3), np.nan)
     z = state.modal[0]
     for grp in cm.groups:
-        ids = grp.ids
+        ids = grp.ids if only is None else grp.ids[only[grp.ids]]
+        if not len(ids):
+            continue
         n = len(grp.rest)
         if grp.basis_t is not None:
             k = grp.basis_t.shape[0]

@@ -2,12 +2,16 @@
 
     forces -> collision (deformed surfaces, refit trees, contacts, clusters) -> contact: position
     projection of penetrations -> contact: impulses -> contact/joints: held forces -> oscillators +
-    rigid motion -> collision: back up to first contact
+    rigid motion -> collision: swept test of fast pairs, back up to first contact
 
 A step of dt may be cut into sub-steps: when a point that was clear at the start of a sub-step
 ends it inside a ground or another body by more than the penetration tolerance, the sub-step is
 backed up to the time it first touched (the modal state and the rigid motion are closed form at
-any time inside the step), and the rest of dt starts from there with that contact active.
+any time inside the step), and the rest of dt starts from there with that contact active.  A body
+pair that could travel more than a third of the thinner one's thickness relative to each other
+over the sub-step (a bound, modaldef.collision.sweep) and whose swept boxes meet is also tested at
+evenly spaced instants inside it, so that thin bodies cannot pass through each other between its
+ends unseen; the first instant that finds a crossing backs the sub-step up the same way.
 """
 from __future__ import annotations
 
@@ -16,7 +20,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..collision.contacts import Contacts
-from ..collision.detect import CollisionModel, cluster_contacts, detect, geometry
+from ..collision.detect import CollisionModel, cluster_contacts, detect, geometry, pair_contacts
+from ..collision.sweep import swept_pairs, travel_bounds
 from ..contact.constraint import force_stage, project_penetrations, velocity_stage
 from ..contact.lcp import get_solver
 from ..contact.penalty import penalty_forces
@@ -45,6 +50,8 @@ class World:
     inertial_loads: bool = False
     solver: str = "daqp"
     max_substeps: int = 16
+    swept: bool = True                     # test fast body pairs at samples inside each sub-step
+    max_sweep_samples: int = 64            # samples a sub-step at most (faster pairs may tunnel)
     transitions: Transitions = field(default=None, compare=False)
 
 
@@ -86,6 +93,8 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
     h_left = world.dt
     t_end = state.time + world.dt
     halvings = 4
+    sweeping = (world.swept and world.contact != "penalty" and cm.sweep is not None and cm.body_pairs
+                and bodies.n_bodies > 1)
     for sub in range(world.max_substeps):
         info.n_substeps += 1
         if geom is None:
@@ -112,6 +121,7 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
                                   solver, world.approach_tolerance)            # contact: impulses
         h = h_left
         for grow in range(6):
+            swept, rows, touching = None, None, None
             cf, fn, start, new = force_stage(bodies, tr, state, h, ext, contacts, world.joint_rows,
                                              world.friction_model, solver, world.inertial_loads,
                                              gap_tol=0.01 * world.penetration_tolerance,
@@ -122,6 +132,10 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
             geom1 = geometry(bodies, cm, new)                                   # collision at the end
             raw1 = detect(bodies, cm, geom1, world.margin)
             deep = raw1.take(raw1.gap < -world.penetration_tolerance)
+            if sweeping and not last:
+                swept = _swept_crossing(world, state, start, h, total, geom, geom1)   # collision: sweep
+                if swept is not None:
+                    break
             if len(deep) == 0 or last:
                 break
             rows = contact_rows(deep)
@@ -141,18 +155,24 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
             else:
                 break
         info.normal_forces = fn
-        crossing = None
+        # points that were clear at the start and crossed into another body: inside at the end, or
+        # at a sample of the swept test (fraction `upto` of the sub-step)
+        crossings = [] if swept is None else [swept]
         if len(deep) and not last:
-            crossing = ~touching
-        if crossing is None or not np.any(crossing):
+            if touching is None:
+                rows = contact_rows(deep)
+                touching = row_values(bodies, state, rows) <= world.margin
+            if np.any(~touching):
+                crossings.append((1.0, rows.take(np.nonzero(~touching)[0])))
+        if not crossings:
             state, geom, raw = new, geom1, raw1
             h_left -= h
             if h_left <= 1e-12 * world.dt:
                 break
             continue
         # collision: back up to the time the crossing points first touch
-        rows_c = rows.take(np.nonzero(crossing)[0])
-        s = _first_contact(bodies, tr, start, h, total, rows_c, world)
+        s = min(upto * _first_contact(bodies, tr, start, upto * h, total, rows_c, world)
+                for upto, rows_c in crossings)
         info.n_backups += 1
         state = advance(bodies, tr, start, s * h, *total, inertial=world.inertial_loads)
         h_left -= s * h
@@ -188,6 +208,46 @@ def _not_in(new: Contacts, old: Contacts) -> Contacts:
     a, b = _contact_keys(new), _contact_keys(old)
     same = np.all(a[:, None, :] == b[None, :, :], axis=2).any(axis=1)
     return new.take(~same)
+
+
+def _swept_crossing(world: World, state: State, start: State, h: float, total, geom0, geom1):
+    """The swept test of a sub-step of h from `start` (`state` before its start impulses) under the
+    held loads `total`, whose ends have the geometries geom0 and geom1: for the body pairs that
+    travel more than their spacing relative to each other and whose swept boxes meet, the first
+    sample s in (0, 1) of the sub-step (at most world.max_sweep_samples, evenly spaced) at which a
+    point that was clear at the start is inside the other body.  Returns (s, its rows) or None;
+    None at once, after a few array operations, for pairs far apart or slow against their size."""
+    bodies, cm, sb = world.bodies, world.collision, world.collision.sweep
+    if travel_bounds(sb, start, h, *total)[0] <= sb.min_spacing:
+        return None
+    bound, _, turn = travel_bounds(sb, start, h, *total, tight=True)
+    if bound <= sb.min_spacing:
+        return None
+    pairs, n = swept_pairs(sb, h, start, total[0], turn, geom0.root_lo, geom0.root_hi, geom1.root_lo,
+                           geom1.root_hi, world.margin)
+    if n <= 1:
+        return None
+    n = min(n, world.max_sweep_samples)
+    only = np.zeros(bodies.n_bodies, bool)
+    only[pairs.ravel()] = True
+    for k in range(1, n):
+        st = advance(bodies, world.transitions, start, (k / n) * h, *total, inertial=world.inertial_loads)
+        g = geometry(bodies, cm, st, only)
+        found = []
+        for a, b in pairs:
+            if (np.any(g.root_lo[a] - world.margin > g.root_hi[b])
+                    or np.any(g.root_lo[b] - world.margin > g.root_hi[a])):
+                continue
+            c = pair_contacts(bodies, cm, g, int(a), int(b), world.margin)
+            deep = c.take(c.gap < -world.penetration_tolerance) if len(c) else c
+            if len(deep):
+                rows = contact_rows(deep)
+                clear = row_values(bodies, state, rows) > world.margin
+                if np.any(clear):
+                    found.append(rows.take(np.nonzero(clear)[0]))
+        if found:
+            return k / n, Rows.concatenate(found)
+    return None
 
 
 def _first_contact(bodies, tr, state, h, total, rows, world, iters: int = 40) -> float:
