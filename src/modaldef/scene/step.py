@@ -211,12 +211,13 @@ def _not_in(new: Contacts, old: Contacts) -> Contacts:
 
 
 def _swept_crossing(world: World, state: State, start: State, h: float, total, geom0, geom1):
-    """The swept test of a sub-step of h from `start` (`state` before its start impulses) under the
-    held loads `total`, whose ends have the geometries geom0 and geom1: for the body pairs that
+    """The swept test of a sub-step of h from `start` (`state` with its start impulses) under the
+    held loads `total`, whose ends have the geometries geom0 (before the position projection, which
+    moves bodies by held depths only: within the margin) and geom1: for the body pairs that could
     travel more than their spacing relative to each other and whose swept boxes meet, the first
     sample s in (0, 1) of the sub-step (at most world.max_sweep_samples, evenly spaced) at which a
     point that was clear at the start is inside the other body.  Returns (s, its rows) or None;
-    None at once, after a few array operations, for pairs far apart or slow against their size."""
+    None at once, after a few operations, for pairs far apart or slow against their size."""
     bodies, cm, sb = world.bodies, world.collision, world.collision.sweep
     if travel_bounds(sb, start, h, *total)[0] <= sb.min_spacing:
         return None
