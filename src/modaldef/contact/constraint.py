@@ -30,6 +30,7 @@ Friction (contact.friction) never adds energy in either stage, and neither does 
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -39,8 +40,8 @@ from .lcp import lstsq_min_norm, polish
 
 STAGGER_TOL = 1e-3        # relative change at which the staggered friction iterations stop
 GROUP_ROWS = 48        # rows of independent parts solved together (see _groups)
-from .rows import (Rows, contact_rows, generalized, linearize, part_responses, row_values, row_velocities,
-                   tangent_basis)
+from .rows import (Rows, contact_rows, generalized, linearize, part_index, part_responses, row_values,
+                   row_velocities, tangent_basis)
 
 
 @dataclass
@@ -76,6 +77,13 @@ class ContactProblem:
             got = self.cache["part_rows"] = [self.part(i)[0] for i in range(len(self.parts))]
         return got
 
+    def part_index(self):
+        """:func:`rows.part_index` of :meth:`part_rows` (kept: every response matrix uses it)."""
+        got = self.cache.get("part_index")
+        if got is None:
+            got = self.cache["part_index"] = part_index(len(self.rows), self.part_rows())
+        return got
+
     def group(self, ids):
         """:meth:`part` for the union of parts `ids`: independent blocks solved as one problem
         (the same answer; one set of solver calls instead of one per part, whose fixed cost is
@@ -89,6 +97,11 @@ class ContactProblem:
         return sel, nc, np.searchsorted(nc, self.fric[fc]), self.mu[fc]
 
 
+def _norm(x: np.ndarray) -> float:
+    """The 2-norm of a vector (what np.linalg.norm computes, without its dispatch)."""
+    return math.sqrt(float(x @ x))
+
+
 def _linear(bodies, state, prob: ContactProblem):
     """(Linearization, impulse response K1) of the problem's rows at `state`; both stages of a step
     see the same positions (impulses change only velocities), so they are made once."""
@@ -96,7 +109,7 @@ def _linear(bodies, state, prob: ContactProblem):
     got = prob.cache.get("linear")
     if got is None or got[0] != key:
         lin = linearize(bodies, state, prob.rows)
-        got = (key, lin, part_responses(bodies, lin, [(1.0, 1.0, 1.0)], prob.part_rows())[0])
+        got = (key, lin, part_responses(bodies, lin, [(1.0, 1.0, 1.0)], prob.part_rows(), prob.part_index())[0])
         prob.cache["linear"] = got
     return got[1], got[2]
 
@@ -104,25 +117,28 @@ def _linear(bodies, state, prob: ContactProblem):
 def _parts(rows: Rows, nn: int, fric: np.ndarray):
     """Independent sub-problems: the connected components of the bodies under the normal (and joint)
     rows; a problem over bodies that do not touch splits into blocks, each solved alone."""
-    a, b = rows.body_a[:nn], rows.body_b[:nn]
     if nn == 0:
         return ()
-    ids = np.unique(np.concatenate([a, b[b >= 0]]))
-    pos = {int(x): i for i, x in enumerate(ids)}
-    parent = list(range(len(ids)))
+    a, b = rows.body_a[:nn], rows.body_b[:nn]
+    label = a.copy()                       # a body's rows against the world: the body is the part
+    pair = b >= 0
+    if np.any(pair):
+        ids = np.unique(np.concatenate([a, b[pair]]))
+        parent = list(range(len(ids)))
 
-    def root(i):
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
+        def root(i):
+            while parent[i] != i:
+                parent[i] = parent[parent[i]]
+                i = parent[i]
+            return i
 
-    for x, y in zip(a.tolist(), b.tolist()):
-        if y >= 0:
-            rx, ry = root(pos[x]), root(pos[y])
+        links = np.unique(np.stack([np.searchsorted(ids, a[pair]), np.searchsorted(ids, b[pair])], 1), axis=0)
+        for x, y in links.tolist():
+            rx, ry = root(x), root(y)
             if rx != ry:
                 parent[rx] = ry
-    label = np.array([root(pos[int(x)]) for x in a.tolist()])
+        roots = np.array([root(i) for i in range(len(ids))])
+        label = ids[roots[np.searchsorted(ids, a)]]
     flabel = label[fric] if len(fric) else np.zeros(0, np.int64)
     out = []
     for lab in np.unique(label):
@@ -167,8 +183,8 @@ def _solve(lo, up, fric, mu, Kn, cn, Kt, ct, Knt, Ktn, friction_model: str, solv
         vt = ct + Ktn @ lam_n
         new_t = _friction(friction_model, Kt, vt, mu * np.maximum(lam_n[fric], 0.0), solver, 0.5)
         new_n = solver(Kn, cn + Knt @ new_t, lo, up)
-        change = np.linalg.norm(new_t - lam_t) + np.linalg.norm(new_n - lam_n)
-        scale = np.linalg.norm(new_t) + np.linalg.norm(new_n) + 1e-300
+        change = _norm(new_t - lam_t) + _norm(new_n - lam_n)
+        scale = _norm(new_t) + _norm(new_n) + 1e-300
         lam_t, lam_n = new_t, new_n
         if change <= 1e-7 * scale:
             break
@@ -320,6 +336,23 @@ def _split(total, budget, K1, v0, h):
     return np.zeros(2 * mf), total
 
 
+_FACETS: dict = {}
+
+
+def _facets(mf: int, n_facets: int):
+    """(facet row (mf n_facets,), its contact, the facet normal's t1 and t2 components) of the
+    friction polygons of mf contacts: the fixed pattern of the sticking QP's rows, kept by size."""
+    got = _FACETS.get((mf, n_facets))
+    if got is None:
+        P = fr.polygon(n_facets)
+        got = (np.arange(mf * n_facets), np.repeat(np.arange(mf), n_facets), np.tile(P[:, 0], mf),
+               np.tile(P[:, 1], mf))
+        if len(_FACETS) > 256:
+            _FACETS.clear()
+        _FACETS[(mf, n_facets)] = got
+    return got
+
+
 def _stick_solve(Kp, Ki, K1, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_tol, n_facets: int = 16,
                  tries: int = 3, reg: float = 1e-6):
     """(normal forces, held friction, friction impulses) when every loaded contact sticks, or None.
@@ -335,21 +368,20 @@ def _stick_solve(Kp, Ki, K1, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_
     held points stay put to round-off: no creep, no sinking."""
     nn, mf = len(e), len(fric)
     n = nn + 2 * mf
-    P = fr.polygon(n_facets)
+    r, ci, P0, P1 = _facets(mf, n_facets)
     shrink = np.cos(np.pi / n_facets)
     A = np.zeros((mf * n_facets, n))
-    r = np.arange(mf * n_facets)
-    ci = np.repeat(np.arange(mf), n_facets)
-    A[r, nn + ci] = np.tile(P[:, 0], mf)
-    A[r, nn + mf + ci] = np.tile(P[:, 1], mf)
+    A[r, nn + ci] = P0
+    A[r, nn + mf + ci] = P1
     A[r, np.asarray(fric)[ci]] = -np.repeat(mu, n_facets) * shrink
     inf = np.full(2 * mf, np.inf)
     # statically indeterminate contacts (more rows than freedoms): a small compliance picks the
     # least-norm forces, spread over the contacts rather than at the corners of their cones (its
     # own displacement, eps lam, is polished away: it would be a creep and a sinking every step)
-    Kreg = Kp + reg * float(np.max(np.diag(Kp))) * np.eye(n)
+    Kreg = np.array(Kp)
+    Kreg.ravel()[::n + 1] += reg * float(Kp.diagonal().max())
     # contacts carrying less than the solver's tolerance are unloaded (no friction)
-    S = lam_n[fric] > 1e-7 * max(float(np.max(np.abs(lam_n))), 1e-300)
+    S = lam_n[fric] > 1e-7 * max(float(np.abs(lam_n).max(initial=0.0)), 1e-300)
     first = True
     for _ in range(tries):
         # the loaded contacts' start slip is stopped (the unloaded have no budget for it)
@@ -373,7 +405,7 @@ def _stick_solve(Kp, Ki, K1, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_
             new_n = lam[:nn]
             held = np.zeros(2 * mf)
             held[rt] = lam[nn:]
-            loaded = new_n[fric] > 1e-7 * max(float(np.max(np.abs(new_n))), 1e-300)
+            loaded = new_n[fric] > 1e-7 * max(float(np.abs(new_n).max(initial=0.0)), 1e-300)
             budget = np.where(loaded, mu * np.maximum(new_n[fric], 0.0), 0.0)
             tot = imp + h * held
             if np.array_equal(loaded, S) and np.all(
@@ -384,11 +416,11 @@ def _stick_solve(Kp, Ki, K1, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_
                 return lam[:nn], held, imp
         # the polygon bounds the step's whole friction, the start impulse included:
         # P . (held + imp / h) <= mu cos(pi / n) f_n
-        b = -(np.tile(P[:, 0], mf) * imp[ci] + np.tile(P[:, 1], mf) * imp[mf + ci]) / h
+        b = -(P0 * imp[ci] + P1 * imp[mf + ci]) / h
         bl, bu = np.concatenate([lo, -inf]), np.concatenate([up, inf])
         lam, act = solver(Kreg, c, bl, bu, A, b, active=True)
         new_n = lam[:nn]
-        loaded = new_n[fric] > 1e-7 * max(float(np.max(np.abs(new_n))), 1e-300)
+        loaded = new_n[fric] > 1e-7 * max(float(np.abs(new_n).max(initial=0.0)), 1e-300)
         if not np.any(S & ~loaded):
             break
         S = S & loaded
@@ -432,7 +464,7 @@ def _held(Kp, Kv, Ki, K1, e, v0, vt, dx, lo, up, fric, mu, h, friction_model, so
         stuck = _stick_solve(Kp, Ki, K1t, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_tol)
         if stuck is not None:
             new_n, held, imp = stuck
-            loaded = new_n[fric] > 1e-7 * max(float(np.max(np.abs(new_n))), 1e-300)
+            loaded = new_n[fric] > 1e-7 * max(float(np.abs(new_n).max(initial=0.0)), 1e-300)
             li = np.nonzero(loaded)[0]
             held_rows = np.concatenate([np.asarray(fric)[li], nn + li, nn + mf + li])
             return new_n, held, np.concatenate([np.zeros(nn), imp]), held_rows
@@ -452,9 +484,9 @@ def _held(Kp, Kv, Ki, K1, e, v0, vt, dx, lo, up, fric, mu, h, friction_model, so
         new_i = fr.no_gain(K1t, v0, new_i, 0.5)
         new_t = fr.no_gain(Kpt, dx + Kptn @ lam_n + Kitt @ new_i, new_t, 1.0)
         new_n = solver(Knn, e + Kpnt @ new_t + Kint @ new_i, lo, up)
-        change = (h * np.linalg.norm(new_t - lam_t) + np.linalg.norm(new_i - imp_t)
-                  + h * np.linalg.norm(new_n - lam_n))
-        scale = h * (np.linalg.norm(new_t) + np.linalg.norm(new_n)) + np.linalg.norm(new_i) + 1e-300
+        change = (h * _norm(new_t - lam_t) + _norm(new_i - imp_t)
+                  + h * _norm(new_n - lam_n))
+        scale = h * (_norm(new_t) + _norm(new_n)) + _norm(new_i) + 1e-300
         lam_t, imp_t, lam_n = new_t, new_i, new_n
         # converged, or cycling between stick/slide sets (no progress): the last normal solve is
         # exact for the friction it was given
@@ -497,10 +529,11 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
         # end position and velocity per held force, end position per start impulse
         # (the end velocity per held force, Kv, only if some part needs the staggered iterations)
         Kp, Ki = part_responses(bodies, lin, [(0.5 * h * h, 0.5 * h * h, tr.hold[0]), (h, h, tr.col_v[0])],
-                                prob.part_rows())
+                                prob.part_rows(), prob.part_index())
         Kv = None
     else:
-        Kp = part_responses(bodies, lin, [(0.5 * h * h, 0.5 * h * h, tr.hold[0])], prob.part_rows())[0]
+        Kp = part_responses(bodies, lin, [(0.5 * h * h, 0.5 * h * h, tr.hold[0])], prob.part_rows(),
+                            prob.part_index())[0]
     m = prob.n_contacts
     at0, at1 = row_values(bodies, state, rows), row_values(bodies, free, rows)   # all rows at once
     # a penetration left by the last step that is shallower than `slop` is held, not pushed out
@@ -539,7 +572,7 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
         if stage == "stagger":
             ids_list = _groups(prob, sliding, normal_only=True)
             if ids_list:
-                Kv = part_responses(bodies, lin, [(h, h, tr.hold[1])], prob.part_rows())[0]
+                Kv = part_responses(bodies, lin, [(h, h, tr.hold[1])], prob.part_rows(), prob.part_index())[0]
                 slip1 = row_velocities(bodies, free, rows)
         for ids in ids_list:
             sel, nc, fl, mu = prob.group(ids)

@@ -37,10 +37,9 @@ def _pinv_solve(K: np.ndarray, rhs: np.ndarray, rcond: float = 1e-7) -> np.ndarr
     n = len(rhs)
     if n == 0:
         return np.zeros(0)
-    d = np.diagonal(K)
     M = K + K.T
     M *= 0.5
-    M.flat[::n + 1] += rcond * max(float(np.max(d)), 1e-300)
+    M.ravel()[::n + 1] += rcond * max(float(K.diagonal().max()), 1e-300)
     return np.linalg.solve(M, rhs)
 
 

@@ -39,10 +39,10 @@ def daqp_solver(K, c, lower, upper, A=None, a_upper=None, polish=None, active: b
         return (np.zeros(0), (np.zeros(0, bool), np.zeros(0, bool))) if active else np.zeros(0)
     solve = _DAQP[0] if _DAQP else _daqp_solve()
     K = np.asarray(K, float)
-    scale = max(float(np.max(np.abs(K.diagonal()))), 1e-300)
+    scale = max(float(np.abs(K.diagonal()).max()), 1e-300)
     H = K + K.T
     H *= 0.5 / scale
-    H.flat[::n + 1] += 1e-11
+    H.ravel()[::n + 1] += 1e-11                  # (a view: H is a fresh contiguous array)
     f = np.asarray(c, float) * (1.0 / scale)
     lo = np.maximum(lower, -_BIG)
     up = np.minimum(upper, _BIG)
@@ -58,12 +58,12 @@ def daqp_solver(K, c, lower, upper, A=None, a_upper=None, polish=None, active: b
     x, _, flag, info = solve(H, f, Am, bu, bl)
     if flag < 1:
         # retry with a proximal regularisation (rank-deficient K with many contacts)
-        H.flat[::n + 1] += 1e-8
+        H.ravel()[::n + 1] += 1e-8
         x, _, flag, info = solve(H, f, Am, bu, bl, eps_prox=1e-6)
         if flag < 1:
             x = _fallback(K, c, lower, upper, A)
             return (x, None) if active else x
-    x = np.clip(np.asarray(x, float), lower, upper)
+    x = np.minimum(np.maximum(np.asarray(x, float), lower), upper)
     lam = np.asarray(info["lam"], float)
     act = (lam[:n] != 0, lam[n:] != 0)
     if polish is not None:
@@ -131,11 +131,36 @@ def _polish(K, c, x, lower, upper, A, a_upper, at_bound, active):
 
 
 def lstsq_min_norm(M, rhs, rcond: float) -> np.ndarray:
-    """Minimum-norm least-squares solution of M x = rhs (rank by column-pivoted QR: LAPACK gelsy,
-    the fastest for these small dense systems), directions below rcond of the largest left out."""
-    from scipy.linalg import lstsq
+    """Minimum-norm least-squares solution of M x = rhs (M (m, n), rhs (m,); rank by
+    column-pivoted QR: LAPACK gelsy, the fastest for these small dense systems), directions below
+    rcond of the largest left out.  LAPACK is called directly: scipy.linalg.lstsq's checks and
+    copies cost more than the solve at these sizes."""
+    M = np.asarray(M, float)
+    m, n = M.shape
+    gelsy, lwork = _gelsy(m, n, rcond)
+    b = np.zeros((max(m, n), 1))
+    b[:m, 0] = rhs
+    _, x, _, _, info = gelsy(M, b, np.zeros((n, 1), np.int32), rcond, lwork, False, False)
+    if info < 0:                                      # pragma: no cover - a LAPACK usage error
+        raise ValueError(f"illegal value in argument {-info} of LAPACK gelsy")
+    return x[:n, 0]
 
-    return lstsq(M, rhs, cond=rcond, lapack_driver="gelsy", check_finite=False)[0]
+
+_GELSY: dict = {}
+
+
+def _gelsy(m: int, n: int, rcond: float):
+    """(LAPACK dgelsy, its optimal work size) for an (m, n) system, kept by shape."""
+    got = _GELSY.get((m, n, rcond))
+    if got is None:
+        from scipy.linalg import lapack
+
+        gelsy, query = lapack.get_lapack_funcs(("gelsy", "gelsy_lwork"), dtype=np.float64)
+        work, info = query(m, n, 1, rcond)
+        if len(_GELSY) > 512:
+            _GELSY.clear()
+        got = _GELSY[(m, n, rcond)] = (gelsy, max(int(work), 1))
+    return got
 
 
 def _fallback(K, c, lower, upper, A):

@@ -171,21 +171,27 @@ class PartMatrix:
     rows), kept as its dense blocks: a scene of many separate groups would otherwise build, fill
     and scan an (n_rows, n_rows) matrix that is almost all zeros (quadratic in the bodies).
 
-    blocks: [(rows (k,) sorted global row indices, dense (k, k))]; every row in one block."""
+    blocks: [(rows (k,) sorted global row indices, dense (k, k))]; every row in one block.
+    index: (block of each row, its index in the block), both (n_rows,), if known (`part_index`)."""
 
-    def __init__(self, n_rows: int, blocks):
+    def __init__(self, n_rows: int, blocks, index=None):
         self.n_rows = n_rows
         self.blocks = blocks
-        self.block_of = np.full(n_rows, -1, np.int64)
-        self.local = np.zeros(n_rows, np.int64)
-        for i, (r, _) in enumerate(blocks):
-            self.block_of[r] = i
-            self.local[r] = np.arange(len(r))
+        if index is None:
+            index = part_index(n_rows, [r for r, _ in blocks])
+        self.block_of, self.local = index
 
     def sub(self, rows: np.ndarray, cols: np.ndarray | None = None) -> np.ndarray:
         """The dense submatrix K[rows][:, cols] (cols default rows)."""
         rows = np.asarray(rows, np.int64)
         cols = rows if cols is None else np.asarray(cols, np.int64)
+        if cols is rows and len(rows):
+            # the common case: a whole block, in order (a read-only view, no copy)
+            r, B = self.blocks[int(self.block_of[rows[0]])]
+            if len(r) == len(rows) and np.array_equal(r, rows):
+                view = B.view()
+                view.flags.writeable = False
+                return view
         br, bc = self.block_of[rows], self.block_of[cols]
         if len(rows) and len(cols) and br.min() == br.max() == bc.min() == bc.max():
             B = self.blocks[int(br[0])][1]
@@ -212,15 +218,23 @@ class PartMatrix:
         return out
 
 
-def part_responses(bodies: BodySet, lin: Linearization, coefs, part_rows) -> list:
-    """:func:`responses` as :class:`PartMatrix` over the parts `part_rows` (each the sorted global
-    rows of one part; each body's rows lie in one part)."""
-    n = lin.n_rows
-    where = np.full(n, -1, np.int64)
-    local = np.zeros(n, np.int64)
+def part_index(n_rows: int, part_rows):
+    """(part of each row, its index within the part's rows), both (n_rows,) int64 (-1 and 0 for
+    rows in no part), of parts given as sorted global rows."""
+    where = np.full(n_rows, -1, np.int64)
+    local = np.zeros(n_rows, np.int64)
     for i, r in enumerate(part_rows):
         where[r] = i
         local[r] = np.arange(len(r))
+    return where, local
+
+
+def part_responses(bodies: BodySet, lin: Linearization, coefs, part_rows, index=None) -> list:
+    """:func:`responses` as :class:`PartMatrix` over the parts `part_rows` (each the sorted global
+    rows of one part; each body's rows lie in one part); index: their `part_index` if known."""
+    n = lin.n_rows
+    index = part_index(n, part_rows) if index is None else index
+    where, local = index
     blocks = [[np.zeros((len(r), len(r))) for r in part_rows] for _ in coefs]
     rigid = lin.__dict__.setdefault("_rigid", {})        # the rigid products, made once per linearization
     for b, (sel, _, Jt, Jr, Jm) in lin.entries.items():
@@ -229,12 +243,14 @@ def part_responses(bodies: BodySet, lin: Linearization, coefs, part_rows) -> lis
         Tt, Tr = rigid[b]
         p = int(where[sel[0]])
         loc = local[sel]
-        ix = np.ix_(loc, loc)
+        # a body alone in its part with its rows in order (a body on the ground): the whole block
+        whole = len(loc) == len(part_rows[p]) and bool(np.all(loc[1:] > loc[:-1]))
+        ix = slice(None) if whole else np.ix_(loc, loc)
         s = bodies.modes_of(b)
         for out, (c_t, c_r, c_m) in zip(blocks, coefs):
             gm = c_m[s] if isinstance(c_m, np.ndarray) else c_m
             out[p][ix] += c_t * Tt + c_r * Tr + (Jm * gm) @ Jm.T
-    return [PartMatrix(n, list(zip(part_rows, bl))) for bl in blocks]
+    return [PartMatrix(n, list(zip(part_rows, bl)), index) for bl in blocks]
 
 
 def generalized(bodies: BodySet, lin: Linearization, lam: np.ndarray, n_modes: int):

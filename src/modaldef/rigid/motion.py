@@ -11,6 +11,7 @@ For each body and a step h with force F, torque tau (world) and modal force g he
 """
 from __future__ import annotations
 
+import math
 from collections import OrderedDict
 
 import numpy as np
@@ -42,12 +43,49 @@ class Transitions:
         return tr
 
 
+# Below this many bodies the split rotations are done per body with Python floats: on arrays of a
+# few entries each numpy call costs far more than its arithmetic.
+_SCALAR_BODIES = 4
+
+
+def _split_rotation(I, p, h: float):
+    """(w, x, y, z) of the split rotations of one body (principal moments I (3,), principal
+    angular momentum p (3,)) over h, as Python floats (see free_rotation)."""
+    rw, rx, ry, rz = 1.0, 0.0, 0.0, 0.0
+    p0, p1, p2 = float(p[0]), float(p[1]), float(p[2])
+    I0, I1, I2 = float(I[0]), float(I[1]), float(I[2])
+    cos, sin = math.cos, math.sin
+    for axis, frac in _SPLIT:
+        if axis == 0:
+            theta = p0 * (frac * h) / I0
+            c, s = cos(0.5 * theta), sin(0.5 * theta)
+            rw, rx, ry, rz = rw * c - rx * s, rx * c + rw * s, ry * c + rz * s, rz * c - ry * s
+            ct, st = cos(theta), sin(theta)
+            p1, p2 = ct * p1 + st * p2, -st * p1 + ct * p2
+        elif axis == 1:
+            theta = p1 * (frac * h) / I1
+            c, s = cos(0.5 * theta), sin(0.5 * theta)
+            rw, rx, ry, rz = rw * c - ry * s, rx * c - rz * s, ry * c + rw * s, rz * c + rx * s
+            ct, st = cos(theta), sin(theta)
+            p2, p0 = ct * p2 + st * p0, -st * p2 + ct * p0
+        else:
+            theta = p2 * (frac * h) / I2
+            c, s = cos(0.5 * theta), sin(0.5 * theta)
+            rw, rx, ry, rz = rw * c - rz * s, rx * c + ry * s, ry * c - rx * s, rz * c + rw * s
+            ct, st = cos(theta), sin(theta)
+            p0, p1 = ct * p0 + st * p1, -st * p0 + ct * p1
+    return rw, rx, ry, rz
+
+
 def free_rotation(bodies: BodySet, q: np.ndarray, L: np.ndarray, h: float) -> np.ndarray:
     """Orientations (n_bodies, 4) after a torque-free rotation of h [s] with world momentum L."""
     I, Qq = bodies.principal_moments, bodies.principal_quat
     qp = quat.multiply(q, Qq)                        # principal frame -> world
     R = quat.to_matrix(qp)
     pi = np.einsum("bji,bj->bi", R, L)              # principal-frame angular momentum
+    if len(q) <= _SCALAR_BODIES:
+        r = np.array([_split_rotation(I[b], pi[b], h) for b in range(len(q))]).reshape(len(q), 4)
+        return quat.normalize(quat.multiply(quat.multiply(qp, r), bodies.principal_quat_conj))
     # r = r e for each split rotation e = (cos t/2, sin t/2 along one axis), written out
     rw, rx, ry, rz = (np.ones(len(q)), np.zeros(len(q)), np.zeros(len(q)), np.zeros(len(q)))
     p0, p1, p2 = pi[:, 0].copy(), pi[:, 1].copy(), pi[:, 2].copy()
