@@ -64,11 +64,18 @@ class ContactProblem:
 
     def part(self, i: int):
         """(rows of part i into the full row set: normals then t1 then t2, its normal rows, the
-        normal row of each of its friction contacts within them, their mu)."""
-        nc, fc = self.parts[i]
-        nn, mf = self.n_normal, len(self.fric)
-        sel = np.concatenate([nc, nn + fc, nn + mf + fc])
-        return sel, nc, np.searchsorted(nc, self.fric[fc]), self.mu[fc]
+        normal row of each of its friction contacts within them, their mu); kept, read-only."""
+        key = ("part", i)
+        got = self.cache.get(key)
+        if got is None:
+            nc, fc = self.parts[i]
+            nn, mf = self.n_normal, len(self.fric)
+            sel = np.concatenate([nc, nn + fc, nn + mf + fc])
+            got = (sel, nc, np.searchsorted(nc, self.fric[fc]), self.mu[fc])
+            for a in got:
+                a.flags.writeable = False
+            self.cache[key] = got
+        return got
 
     def part_rows(self):
         """[the sorted rows of each part] (normals, then t1, then t2)."""
@@ -359,22 +366,21 @@ def _stick_solve(Kp, Ki, K1, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_
 
     Sticking is linear: the impulse that stops each loaded contact's start slip, then one QP for the
     normal forces (gap_end >= 0) and the held friction (the points do not move over the step)
-    together, each contact's friction inside a polygon inscribed in its Coulomb disk (linear in
-    its normal force; the polygon bounds the step's whole friction, start impulse included).  When
-    no friction ends on its polygon, the solution is the sticking one exactly (an unloaded contact
+    together, each loaded contact's friction inside a polygon inscribed in its Coulomb disk (linear
+    in its normal force; the polygon bounds the step's whole friction, start impulse included).
+    The loaded contacts are those that carry a normal force without friction; the others are left
+    frictionless (an unloaded contact has no friction to give, and its 2 tangents and polygon rows
+    would make the QP several times larger: most contacts of a body on the ground carry nothing).
+    When no friction ends on its polygon, the solution is the sticking one exactly (any contact
     may be lifted by at most mu times its slip: checked against gap_tol, as is a contact that
-    reaches its polygon and slips); otherwise None, and the staggered iterations take over.  This
-    is the resting case.  Both QPs are polished on their final active set (lcp.daqp_solver), so the
-    held points stay put to round-off: no creep, no sinking."""
+    reaches its polygon and slips, or one the QP loads that had no friction); otherwise None, and
+    the staggered iterations take over.  This is the resting case.  Both QPs are polished on their
+    final active set (lcp.daqp_solver), so the held points stay put to round-off: no creep, no
+    sinking."""
     nn, mf = len(e), len(fric)
     n = nn + 2 * mf
-    r, ci, P0, P1 = _facets(mf, n_facets)
+    fric = np.asarray(fric)
     shrink = np.cos(np.pi / n_facets)
-    A = np.zeros((mf * n_facets, n))
-    A[r, nn + ci] = P0
-    A[r, nn + mf + ci] = P1
-    A[r, np.asarray(fric)[ci]] = -np.repeat(mu, n_facets) * shrink
-    inf = np.full(2 * mf, np.inf)
     # statically indeterminate contacts (more rows than freedoms): a small compliance picks the
     # least-norm forces, spread over the contacts rather than at the corners of their cones (its
     # own displacement, eps lam, is polished away: it would be a creep and a sinking every step)
@@ -386,22 +392,26 @@ def _stick_solve(Kp, Ki, K1, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_
     for _ in range(tries):
         # the loaded contacts' start slip is stopped (the unloaded have no budget for it)
         idx = np.nonzero(S)[0]
+        k = len(idx)
         rt = np.concatenate([idx, mf + idx])
         imp = np.zeros(2 * mf)
-        if len(idx):
+        if k:
             imp[rt] = fr.stop(K1.take(rt, 0).take(rt, 1), v0[rt])
             # sliding (or just struck): stopping the slip takes more than twice the budget of the
             # frictionless normal forces, so do not try the QPs
             if np.sum(np.hypot(imp[idx], imp[mf + idx])) > 2.0 * h * np.sum(mu[idx] * lam_n[fric][idx]):
                 return None
         c = np.concatenate([e + Ki[:nn, nn:] @ imp, dx + Ki[nn:, nn:] @ imp])
+        # the QPs' variables: the normal forces and the loaded contacts' held friction
+        sel = np.concatenate([np.arange(nn), nn + rt])
+        Ks, cs = Kreg.take(sel, 0).take(sel, 1), c[sel]
+        inf = np.full(2 * k, np.inf)
         if first:
-            # cheapest first: only the loaded contacts stick, no cone in the QP (bounds only); it
-            # stands when the loaded set stays and every friction lies inside its disk
+            # cheapest first: no cone in the QP (bounds only); it stands when the loaded set stays
+            # and every friction lies inside its disk
             first = False
-            sel = np.concatenate([np.arange(nn), nn + rt])
-            bl, bu = np.concatenate([lo, -inf[:len(rt)]]), np.concatenate([up, inf[:len(rt)]])
-            lam, act = solver(Kreg.take(sel, 0).take(sel, 1), c[sel], bl, bu, active=True)
+            bl, bu = np.concatenate([lo, -inf]), np.concatenate([up, inf])
+            lam, act = solver(Ks, cs, bl, bu, active=True)
             new_n = lam[:nn]
             held = np.zeros(2 * mf)
             held[rt] = lam[nn:]
@@ -411,14 +421,19 @@ def _stick_solve(Kp, Ki, K1, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_
             if np.array_equal(loaded, S) and np.all(
                     (np.hypot(held[:mf], held[mf:]) < budget * (1 - 1e-6))[idx]
                     & (np.hypot(tot[:mf], tot[mf:]) <= h * budget)[idx]):
-                lam = polish(Kp.take(sel, 0).take(sel, 1), c[sel], lam, bl, bu, act=act)
+                lam = polish(Kp.take(sel, 0).take(sel, 1), cs, lam, bl, bu, act=act)
                 held[rt] = lam[nn:]
                 return lam[:nn], held, imp
         # the polygon bounds the step's whole friction, the start impulse included:
         # P . (held + imp / h) <= mu cos(pi / n) f_n
-        b = -(P0 * imp[ci] + P1 * imp[mf + ci]) / h
+        r, ci, P0, P1 = _facets(k, n_facets)
+        A = np.zeros((k * n_facets, nn + 2 * k))
+        A[r, nn + ci] = P0
+        A[r, nn + k + ci] = P1
+        A[r, fric[idx][ci]] = -np.repeat(mu[idx], n_facets) * shrink
+        b = -(P0 * imp[idx][ci] + P1 * imp[mf + idx][ci]) / h
         bl, bu = np.concatenate([lo, -inf]), np.concatenate([up, inf])
-        lam, act = solver(Kreg, c, bl, bu, A, b, active=True)
+        lam, act = solver(Ks, cs, bl, bu, A, b, active=True)
         new_n = lam[:nn]
         loaded = new_n[fric] > 1e-7 * max(float(np.abs(new_n).max(initial=0.0)), 1e-300)
         if not np.any(S & ~loaded):
@@ -426,13 +441,16 @@ def _stick_solve(Kp, Ki, K1, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_
         S = S & loaded
     else:
         return None
-    lam = polish(Kp, c, lam, bl, bu, A, b, act)
-    new_n, held = lam[:nn], lam[nn:]
+    lam = polish(Kp.take(sel, 0).take(sel, 1), cs, lam, bl, bu, A, b, act)
+    new_n = lam[:nn]
+    held = np.zeros(2 * mf)
+    held[rt] = lam[nn:]
+    full = np.concatenate([new_n, held])
     budget = np.where(loaded, mu * np.maximum(new_n[fric], 0.0), 0.0)
-    # a contact whose friction ends on its polygon may slip; the relaxation then lifts it by mu
-    # times its slip over the step: within gap_tol that is round-off, beyond it the sticking
-    # assumption fails (it is sliding)
-    slip = Kp[nn:] @ lam + c[nn:]
+    # a contact whose friction ends on its polygon may slip, and so may a contact the QP loaded
+    # without friction; the relaxation then lifts it by mu times its slip over the step: within
+    # gap_tol that is round-off, beyond it the sticking assumption fails (it is sliding)
+    slip = Kp[nn:] @ full + c[nn:]
     lift = mu * np.hypot(slip[:mf], slip[mf:])
     tot = imp + h * held
     # (a friction at a polygon corner is on the disk: the start impulse may take it a hair past)

@@ -39,7 +39,8 @@ def daqp_solver(K, c, lower, upper, A=None, a_upper=None, polish=None, active: b
         return (np.zeros(0), (np.zeros(0, bool), np.zeros(0, bool))) if active else np.zeros(0)
     solve = _DAQP[0] if _DAQP else _daqp_solve()
     K = np.asarray(K, float)
-    scale = max(float(np.abs(K.diagonal()).max()), 1e-300)
+    d = K.diagonal()
+    scale = max(float(d.max()), -float(d.min()), 1e-300)
     H = K + K.T
     H *= 0.5 / scale
     H.ravel()[::n + 1] += 1e-11                  # (a view: H is a fresh contiguous array)

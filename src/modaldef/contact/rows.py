@@ -188,7 +188,7 @@ class PartMatrix:
         if cols is rows and len(rows):
             # the common case: a whole block, in order (a read-only view, no copy)
             r, B = self.blocks[int(self.block_of[rows[0]])]
-            if len(r) == len(rows) and np.array_equal(r, rows):
+            if r is rows or (len(r) == len(rows) and np.array_equal(r, rows)):
                 view = B.view()
                 view.flags.writeable = False
                 return view
