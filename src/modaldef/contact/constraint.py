@@ -40,7 +40,7 @@ from .lcp import lstsq_min_norm, polish
 
 STAGGER_TOL = 1e-3        # relative change at which the staggered friction iterations stop
 GROUP_ROWS = 48        # rows of independent parts solved together (see _groups)
-from .rows import (Rows, contact_rows, generalized, linearize, part_index, part_responses, row_values,
+from .rows import (PartMatrix, Rows, contact_rows, generalized, linearize, part_index, part_responses, row_values,
                    row_velocities, tangent_basis)
 
 
@@ -139,8 +139,8 @@ def _parts(rows: Rows, nn: int, fric: np.ndarray):
                 i = parent[i]
             return i
 
-        links = np.unique(np.stack([np.searchsorted(ids, a[pair]), np.searchsorted(ids, b[pair])], 1), axis=0)
-        for x, y in links.tolist():
+        links = set(zip(np.searchsorted(ids, a[pair]).tolist(), np.searchsorted(ids, b[pair]).tolist()))
+        for x, y in links:
             rx, ry = root(x), root(y)
             if rx != ry:
                 parent[rx] = ry
@@ -595,8 +595,8 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
         for ids in ids_list:
             sel, nc, fl, mu = prob.group(ids)
             k = len(nc)
-            sub = (lambda X: X.sub(sel))
-            ln, lt, it, held_rows = _held(sub(Kp), None if Kv is None else sub(Kv), sub(Ki), sub(K1), e[nc], slip0[sel],
+            Kp_s, Kv_s, Ki_s, K1_s = PartMatrix.subs([Kp, Kv, Ki, K1], sel)
+            ln, lt, it, held_rows = _held(Kp_s, Kv_s, Ki_s, K1_s, e[nc], slip0[sel],
                                           None if slip1 is None else slip1[sel][k:],
                                           moved[sel][k:], rows.lower[nc], rows.upper[nc], fl, mu, h,
                                           friction_model, solver, gt, iters,

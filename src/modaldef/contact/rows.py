@@ -184,18 +184,10 @@ class PartMatrix:
     def sub(self, rows: np.ndarray, cols: np.ndarray | None = None) -> np.ndarray:
         """The dense submatrix K[rows][:, cols] (cols default rows)."""
         rows = np.asarray(rows, np.int64)
-        cols = rows if cols is None else np.asarray(cols, np.int64)
-        if cols is rows and len(rows):
-            # the common case: a whole block, in order (a read-only view, no copy)
-            r, B = self.blocks[int(self.block_of[rows[0]])]
-            if r is rows or (len(r) == len(rows) and np.array_equal(r, rows)):
-                view = B.view()
-                view.flags.writeable = False
-                return view
+        if cols is None:
+            return self._take(self._layout(rows), len(rows))
+        cols = np.asarray(cols, np.int64)
         br, bc = self.block_of[rows], self.block_of[cols]
-        if len(rows) and len(cols) and br.min() == br.max() == bc.min() == bc.max():
-            B = self.blocks[int(br[0])][1]
-            return B.take(self.local[rows], 0).take(self.local[cols], 1)
         out = np.zeros((len(rows), len(cols)))
         for b in np.unique(br):
             i = np.nonzero(br == b)[0]
@@ -204,6 +196,49 @@ class PartMatrix:
                 B = self.blocks[int(b)][1]
                 out[np.ix_(i, j)] = B.take(self.local[rows[i]], 0).take(self.local[cols[j]], 1)
         return out
+
+    def _layout(self, rows: np.ndarray):
+        """Where the square submatrix of `rows` comes from: ("whole", block) when rows are one
+        whole block in order (the common case: a read-only view, no copy), ("one", block, local
+        rows) inside one block, else ("many", [(block, positions in rows, local rows)])."""
+        if not len(rows):
+            return ("many", [])
+        b0 = int(self.block_of[rows[0]])
+        r = self.blocks[b0][0]
+        if r is rows or (len(r) == len(rows) and np.array_equal(r, rows)):
+            return ("whole", b0)
+        br = self.block_of[rows]
+        if br.min() == br.max():
+            return ("one", b0, self.local[rows])
+        parts = []
+        for b in np.unique(br):
+            i = np.nonzero(br == b)[0]
+            parts.append((int(b), i, self.local[rows[i]]))
+        return ("many", parts)
+
+    def _take(self, layout, n: int) -> np.ndarray:
+        if layout[0] == "whole":
+            view = self.blocks[layout[1]][1].view()
+            view.flags.writeable = False
+            return view
+        if layout[0] == "one":
+            lr = layout[2]
+            return self.blocks[layout[1]][1].take(lr, 0).take(lr, 1)
+        out = np.zeros((n, n))
+        for b, i, lr in layout[1]:
+            out[np.ix_(i, i)] = self.blocks[b][1].take(lr, 0).take(lr, 1)
+        return out
+
+    @staticmethod
+    def subs(mats, rows: np.ndarray) -> list:
+        """[K.sub(rows) for K in mats] (None stays None) for matrices over the same parts (one
+        `part_responses` index), the layout of `rows` found once."""
+        rows = np.asarray(rows, np.int64)
+        ref = next((K for K in mats if K is not None), None)
+        if ref is None:
+            return list(mats)
+        layout = ref._layout(rows)
+        return [None if K is None else K._take(layout, len(rows)) for K in mats]
 
     def __matmul__(self, x: np.ndarray) -> np.ndarray:
         out = np.zeros(self.n_rows)
