@@ -27,20 +27,38 @@ import numpy as np
 FRICTION_MODELS = ("clamped", "coulomb")
 
 
-def _pinv_solve(K: np.ndarray, rhs: np.ndarray, rcond: float = 1e-7) -> np.ndarray:
+def _pinv_solve(K: np.ndarray, rhs: np.ndarray, rcond: float = 1e-7, symmetric: bool = False) -> np.ndarray:
     """Minimum-norm least-squares K x = rhs (K symmetric PSD, maybe singular), leaving out the
     directions stiffer than 1/rcond times the softest (they cannot slip, and their round-off would
     come back amplified): (K + rcond k_max I) x = rhs, k_max the largest diagonal entry, so each
     direction of K with eigenvalue s is solved by s / (s + rcond k_max) (exactly, to that
     fraction, where s >> rcond k_max; not at all in the null space).  One LU solve: several times
-    cheaper than an eigendecomposition at these sizes."""
+    cheaper than an eigendecomposition at these sizes.  symmetric: K is already symmetric and may
+    be overwritten (the caller's scratch copy)."""
     n = len(rhs)
     if n == 0:
         return np.zeros(0)
-    M = K + K.T
-    M *= 0.5
+    if symmetric:                      # K is a symmetric array the caller lets us overwrite
+        M = K
+    else:
+        M = K + K.T
+        M *= 0.5
     M.ravel()[::n + 1] += rcond * max(float(K.diagonal().max()), 1e-300)
-    return np.linalg.solve(M, rhs)
+    # M is positive definite by construction: LAPACK's Cholesky solve, called directly (numpy's
+    # solve costs three times as much at these sizes); LU if round-off says otherwise
+    _, x, info = _posv()(M, rhs)
+    return x if info == 0 else np.linalg.solve(M, rhs)
+
+
+_POSV: list = []
+
+
+def _posv():
+    if not _POSV:
+        from scipy.linalg import lapack
+
+        _POSV.append(lapack.get_lapack_funcs("posv", dtype=np.float64))
+    return _POSV[0]
 
 
 def stop(K: np.ndarray, c: np.ndarray) -> np.ndarray:
@@ -86,20 +104,28 @@ def clamped(K: np.ndarray, c: np.ndarray, radius: np.ndarray, alpha: float | Non
     stiff = d[:m] + d[m:]                                    # >= the 2x2 block's largest eigenvalue
     speed = np.hypot(c1, c2)
     sure = ~slide & (speed > 10.0 * cap * stiff)
+    Kout = None                                              # the slip the sliding forces make
     if sure.any():
         k = cap[sure] / speed[sure]
         out[:m][sure] = -c1[sure] * k
         out[m:][sure] = -c2[sure] * k
         slide |= sure
-    Kout = K @ out if sure.any() else None                   # the slip the sliding forces make
+        Kout = K @ out
+    Ksym = K + K.T                      # (symmetrized once for all rounds: what _pinv_solve does)
+    Ksym *= 0.5
     for round_ in range(rounds):
         stick = np.nonzero(~slide)[0]
         ns = len(stick)
         if not ns:
             break
-        rows = np.concatenate([stick, m + stick])
-        rhs = -(c[rows] + Kout[rows]) if Kout is not None else -c[rows]
-        star = _pinv_solve(K.take(rows, 0).take(rows, 1), rhs)
+        if ns == m:
+            rows, Ks = None, Ksym.copy()
+            rhs = -(c + Kout) if Kout is not None else -c
+        else:
+            rows = np.concatenate([stick, m + stick])
+            Ks = Ksym.take(rows, 0).take(rows, 1)
+            rhs = -(c[rows] + Kout[rows]) if Kout is not None else -c[rows]
+        star = _pinv_solve(Ks, rhs, symmetric=True)
         s1, s2 = star[:ns], star[ns:]
         mag = np.hypot(s1, s2)
         cs = cap[stick]
