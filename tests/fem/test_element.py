@@ -143,3 +143,16 @@ def test_pair_pattern_matches_unique_reference():
         K_ref[np.ix_(dofs, dofs)] += reference_ke(m.nodes[tet], 1e6, 0.3)
     K = assemble_stiffness(m.nodes, m.tets, 1e6, 0.3, pat).toarray()
     np.testing.assert_allclose(K, K_ref, rtol=1e-10, atol=1e-10 * abs(K_ref).max())
+
+
+def test_stiffness_chunks_on_two_threads_give_the_same_matrix(monkeypatch):
+    """The element chunks shared with a worker thread give K bit for bit (each chunk is computed alike)."""
+    from modaldef.fem import assemble
+
+    m = box(1.0, 1.0, 1.0, 12, 12, 12)  # 10,368 tets: two chunks of 8192
+    young = np.linspace(1e6, 2e6, m.n_tets)
+    out = {}
+    for threads in (1, 2):
+        monkeypatch.setattr(assemble, "THREADS", threads)
+        out[threads] = assemble_stiffness(m.nodes, m.tets, young, 0.3)
+    assert (out[1] != out[2]).nnz == 0 and out[1].nnz == out[2].nnz

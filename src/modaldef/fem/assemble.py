@@ -7,12 +7,21 @@ scalar entries per tet.
 """
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 
 from .element import element_mass_weights, element_stiffness, shape_gradients
+
+# Element stiffness chunks are shared between the calling thread and one worker thread (numpy's
+# broadcast products release the GIL); 1 keeps them all on the calling thread.  Measured on 2
+# shared cores (box 32^3, 196,608 tets, fresh processes, 8 pairs): the "assemble K, M" stage
+# 0.74-1.00 s -> 0.57-0.73 s (median of 4 per case and run), lower in 16 of 16 pairs.
+THREADS = 2 if (os.cpu_count() or 1) >= 2 else 1
+_POOL: dict[int, ThreadPoolExecutor] = {}  # by process id: a forked child makes its own
 
 
 @dataclass(frozen=True)
@@ -64,9 +73,24 @@ def assemble_stiffness(nodes: np.ndarray, tets: np.ndarray, young: np.ndarray, p
     # tets a chunk ~25 % faster than 50k).
     blocks = np.empty((len(tets), 4, 4, 3, 3))
     step = 8192
-    for s in range(0, len(tets), step):
-        e = slice(s, s + step)
-        blocks[e] = element_stiffness(vol[e], G[e], young[e], poisson[e])
+    chunks = [slice(s, s + step) for s in range(0, len(tets), step)]
+
+    def run(part: list[slice]) -> None:
+        for e in part:
+            blocks[e] = element_stiffness(vol[e], G[e], young[e], poisson[e])
+
+    if THREADS > 1 and len(chunks) > 1:
+        pid = os.getpid()
+        if pid not in _POOL:
+            _POOL.clear()
+            _POOL[pid] = ThreadPoolExecutor(max_workers=1, thread_name_prefix="modaldef-assemble")
+        fut = _POOL[pid].submit(run, chunks[1::2])
+        try:
+            run(chunks[::2])
+        finally:
+            fut.result()
+    else:
+        run(chunks)
     return _blocks_to_csr(pat, blocks)
 
 
