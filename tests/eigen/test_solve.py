@@ -263,3 +263,42 @@ def test_orderings_agree_and_unknown_ordering_is_refused():
         np.testing.assert_allclose(x, X["default"], rtol=1e-9, atol=1e-12 * np.abs(x).max())
     with pytest.raises(OptionError, match="unknown ordering 'fastest'"):
         factorize(A, ordering="fastest")
+
+
+@pytest.mark.parametrize("case", ["clamped", "free", "restarts", "odd"])
+def test_two_threads_give_the_one_thread_results(monkeypatch, case):
+    """The row-split products on a worker thread (forced on for small meshes) change only round-off."""
+    from modaldef.eigen import lanczos
+
+    monkeypatch.setattr(lanczos, "SPLIT_MIN_ROWS", 0)
+    dims, n_modes = (BAR, 12) if case != "odd" else ((1.0, 0.5, 0.5, 4, 2, 2), 8)  # odd: 135 DOFs
+    clamped = case == "clamped"
+    K, M, R, _ = _problem(*dims, clamped)
+    lam_ref, U_ref = _dense(*dims, clamped)
+    kw = dict(rigid_basis=R, block_size=3 if case == "restarts" else None, max_basis=30 if case == "restarts" else None)
+    out = {}
+    for threads in (1, 2):
+        monkeypatch.setattr(lanczos, "THREADS", threads)
+        out[threads] = solve_modes(K, M, n_modes, **kw)
+        _check_against_dense(out[threads], K, M, R, lam_ref, U_ref, n_modes)
+    a, b = out[1], out[2]
+    assert a.info["n_blocks"] == b.info["n_blocks"] and a.info["n_restarts"] == b.info["n_restarts"]
+    if case == "restarts":
+        assert b.info["n_restarts"] > 0
+    np.testing.assert_allclose(b.eigenvalues, a.eigenvalues, rtol=1e-12)
+    # Same vectors up to sign (the eigenvalues here are simple or come in clusters checked above).
+    simple = [i for i in range(n_modes) if all(abs(lam_ref[i] - lam_ref[j]) > 1e-6 * lam_ref[i]
+                                              for j in range(n_modes + 1) if j != i)]
+    d = np.einsum("ij,ij->j", a.vectors[:, simple], M @ b.vectors[:, simple])
+    np.testing.assert_allclose(np.abs(d), 1.0, atol=1e-9)
+
+
+def test_row_halves_share_the_matrix_data():
+    from modaldef.eigen.lanczos import _row_halves
+
+    K, M, _, _ = _problem(*BAR, True)
+    for h in (1, K.shape[0] // 2, K.shape[0] - 1):
+        top, bot = _row_halves(K, h)
+        assert np.shares_memory(top.data, K.data) and np.shares_memory(bot.data, K.data)
+        x = np.random.default_rng(0).standard_normal((K.shape[0], 3))
+        np.testing.assert_array_equal(np.vstack([top @ x, bot @ x]), K @ x)

@@ -14,8 +14,10 @@ Shapes: n DOFs, Q (n, m) M-orthonormal basis, MQ = M Q, T (m, m), rigid R (n, r)
 """
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -30,6 +32,21 @@ CLUSTER_RTOL = 1e-6
 ROUNDOFF_FACTOR = 10.0
 # Stop when the worst residual improved less than this factor over this many blocks.
 STALL_FACTOR, STALL_BLOCKS = 2.0, 4
+
+# Threads for the memory-bound tall products (the full reorthogonalization, the sparse products
+# with M and K, the Ritz vectors): their rows are split in halves, the second half on a worker
+# thread (numpy's BLAS and scipy's sparse kernels release the GIL; scipy's f2py BLAS wrappers and
+# CHOLMOD's back-solve through scikit-sparse do not, so the back-solve runs alone).  Measured on 2
+# shared cores, 200k-tet box, 40 modes: one full pass at basis 200 ~40 ms -> ~29 ms when the other
+# core is free; Lanczos orthogonalization 2.12 -> 1.90 s and the whole Lanczos 10.1 -> 8.9 s
+# (medians, 3 interleaved rounds, light load), orthogonalization lower in 8 of 8 fresh-process
+# pairs under more load.  The gain is capped by CHOLMOD's second BLAS thread, which spins for a
+# while after each back-solve on the core the worker wants.  1 turns the split off.
+# SPLIT_MIN_ROWS: smaller problems stay on one thread (a hand-off costs ~0.1 ms).
+THREADS = 2 if (os.cpu_count() or 1) >= 2 else 1
+SPLIT_SPARSE = True
+SPLIT_MIN_ROWS = 20_000
+_POOL: dict[int, ThreadPoolExecutor] = {}  # by process id: a forked child makes its own
 
 
 @dataclass
@@ -66,6 +83,85 @@ def _project_out(W: np.ndarray, Q: np.ndarray, MQ: np.ndarray) -> np.ndarray:
     return C
 
 
+def _worker() -> ThreadPoolExecutor:
+    pid = os.getpid()
+    if pid not in _POOL:
+        _POOL.clear()
+        _POOL[pid] = ThreadPoolExecutor(max_workers=1, thread_name_prefix="modaldef-lanczos")
+    return _POOL[pid]
+
+
+def _row_halves(A: sp.csr_matrix, h: int) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+    """Rows [0, h) and [h, n) of CSR A as two CSR matrices sharing A's data and indices."""
+    A = sp.csr_matrix(A)
+    cut = int(A.indptr[h])
+    out = []
+    for rows, part, ptr in ((h, slice(0, cut), A.indptr[:h + 1]), (A.shape[0] - h, slice(cut, None), A.indptr[h:] - cut)):
+        B = sp.csr_matrix((A.data[part], A.indices[part], ptr), shape=(rows, A.shape[1]))
+        # The constructor copies a view of less than half its array ("pruning"): put the views back.
+        B.data, B.indices = A.data[part], A.indices[part].astype(B.indices.dtype, copy=False)
+        out.append(B)
+    return out[0], out[1]
+
+
+class _Rows:
+    """The tall products of one Lanczos run, split over two threads by row halves (or not)."""
+
+    def __init__(self, n: int, threads: int, mats: dict[str, sp.csr_matrix]):
+        self.on = threads > 1 and n >= SPLIT_MIN_ROWS
+        self.n, self.h = n, n // 2
+        self.rows = (slice(0, self.h), slice(self.h, n))
+        self.mats = mats
+        self.halves = {k: _row_halves(A, self.h) for k, A in mats.items()} if self.on and SPLIT_SPARSE else {}
+
+    def both(self, fn: Callable[[int, slice], object]) -> tuple:
+        """(fn(0, rows0), fn(1, rows1)), the second on the worker thread."""
+        fut = _worker().submit(fn, 1, self.rows[1])
+        try:
+            r0 = fn(0, self.rows[0])
+        finally:
+            r1 = fut.result()
+        return r0, r1
+
+    def project_out(self, W: np.ndarray, Q: np.ndarray, MQ: np.ndarray) -> np.ndarray:
+        """_project_out(W, Q, MQ) (W F-ordered, updated in place), rows split over the threads."""
+        if not self.on or Q.shape[1] < 2 * W.shape[1]:
+            return _project_out(W, Q, MQ)
+        # W^T MQ (not MQ^T W): numpy streams the tall operand faster that way round.
+        p0, p1 = self.both(lambda i, s: np.matmul(W[s].T, MQ[s]))
+        C = np.ascontiguousarray((p0 + p1).T)
+
+        def update(i: int, s: slice) -> None:
+            t = np.empty((s.stop - s.start, W.shape[1]), order="F")
+            np.matmul(Q[s], C, out=t)
+            W[s] -= t
+
+        self.both(update)
+        return C
+
+    def mm(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
+        """A @ B for tall A (n, k) and small B (k, j), F-ordered, rows split over the threads."""
+        if not self.on:
+            return _mm(A, B)
+        out = np.empty((self.n, B.shape[1]), order="F")
+        self.both(lambda i, s: np.matmul(A[s], B, out=out[s]))
+        return out
+
+    def spmm(self, key: str, X: np.ndarray) -> np.ndarray:
+        """mats[key] @ X (X (n, j)) as an F-ordered array, rows split over the threads."""
+        if key not in self.halves:
+            return np.asfortranarray(self.mats[key] @ X)
+        Xc = np.ascontiguousarray(X)
+        out = np.empty((self.n, Xc.shape[1]), order="F")
+        halves = self.halves[key]
+
+        def part(i: int, s: slice) -> None:
+            out[s] = halves[i] @ Xc
+
+        self.both(part)
+        return out
+
+
 def relative_residuals(KW: np.ndarray, MW: np.ndarray, lam: np.ndarray) -> np.ndarray:
     """||K w - lam M w|| / (||K w|| + |lam| ||M w||) per column, from the products K W and M W."""
     num = np.linalg.norm(KW - MW * lam, axis=0)
@@ -75,17 +171,19 @@ def relative_residuals(KW: np.ndarray, MW: np.ndarray, lam: np.ndarray) -> np.nd
 
 def rayleigh_ritz(K: sp.spmatrix, M: sp.spmatrix, V: np.ndarray, R: np.ndarray | None = None,
                   MR: np.ndarray | None = None, absK: Callable[[], sp.spmatrix] | None = None,
-                  tol_floor: float = 0.0):
+                  tol_floor: float = 0.0, rows: _Rows | None = None):
     """Exact Rayleigh-Ritz in span(V) (n, k): eigenvalues ascending, M-orthonormal vectors, residuals.
 
     V is M-orthogonalized against R first (rigid modes never come back).  Returns
     (lam, V, res, floor), floor (k,) = the residual that round-off alone gives (eps |K| |w|),
     computed with absK() = |K| if given and some residual exceeds tol_floor, else zeros.
+    rows: the threads of the products with K and M (a _Rows over {"K": K, "M": M}).
     """
+    rows = rows or _Rows(V.shape[0], 1, {"K": K, "M": M})
     V = np.array(V, order="F", copy=True)
     if R is not None:
         _project_out(V, R, MR)
-    MV = np.asfortranarray(M @ V)
+    MV = rows.spmm("M", V)
     # Cholesky-QR in the M inner product (a second pass if V was far from M-orthonormal), then
     # the small symmetric eigenproblem gives the Ritz pairs.
     for _ in range(2):
@@ -95,7 +193,7 @@ def rayleigh_ritz(K: sp.spmatrix, M: sp.spmatrix, V: np.ndarray, R: np.ndarray |
         L = np.linalg.cholesky(G)
         V = np.asfortranarray(sla.solve_triangular(L, V.T, lower=True).T)
         MV = np.asfortranarray(sla.solve_triangular(L, MV.T, lower=True).T)
-    KV = np.asfortranarray(K @ V)
+    KV = rows.spmm("K", V)
     lam, Z = np.linalg.eigh(_sym(_mm(V, KV, True)))
     V, MV, KV = _mm(V, Z), _mm(MV, Z), _mm(KV, Z)
     res = relative_residuals(KV, MV, lam)
@@ -111,7 +209,8 @@ def block_lanczos(solve: Callable[[np.ndarray], np.ndarray], K: sp.spmatrix, M: 
                   max_basis: int | None = None, tol: float = 1e-10, max_blocks: int | None = None,
                   rng: np.random.Generator | None = None, start: np.ndarray | None = None,
                   progress: Callable[[float, str], None] | None = None,
-                  give_up: Callable[[np.ndarray], bool] | None = None) -> LanczosResult:
+                  give_up: Callable[[np.ndarray], bool] | None = None,
+                  threads: int | None = None) -> LanczosResult:
     """Lowest `n_want` eigenpairs of K w = lambda M w, M-orthogonal to `rigid`.
 
     solve(B) returns (K - sigma M)^-1 B for B (n, b) F-ordered.  K, M: (n, n) CSR.  rigid: (n, r)
@@ -121,6 +220,7 @@ def block_lanczos(solve: Callable[[np.ndarray], np.ndarray], K: sp.spmatrix, M: 
     start: optional (n, s) vectors to put in the first block (e.g. Ritz vectors of a previous run).
     give_up(lam_ritz): called once after a few blocks with the current Ritz values (upper bounds
     of the eigenvalues); if it returns True the run stops early with info['gave_up'] set.
+    threads: for the tall products (default THREADS; 1: all on the calling thread).
     """
     t0 = time.perf_counter()
     rng = rng or np.random.default_rng(0)
@@ -128,6 +228,7 @@ def block_lanczos(solve: Callable[[np.ndarray], np.ndarray], K: sp.spmatrix, M: 
     r = 0 if rigid is None else rigid.shape[1]
     n_space = n - r
     MR = None if rigid is None else np.asfortranarray(M @ rigid)
+    rows = _Rows(n, THREADS if threads is None else int(threads), {"K": K, "M": M})
     b = int(max(1, min(block_size, n_space)))
     if max_basis is None:
         # Measured: a basis of 2.5 n_want (at least n_want + 20 b) restarts once or twice without
@@ -160,7 +261,7 @@ def block_lanczos(solve: Callable[[np.ndarray], np.ndarray], K: sp.spmatrix, M: 
         w = W.shape[1]
         if n_out > w:  # zero columns become random directions below
             W = np.concatenate([W, np.zeros((n, n_out - w))], axis=1)
-        MW = M @ W
+        MW = rows.spmm("M", W)
         s2, U = np.linalg.eigh(_sym(_mm(W, MW, True)))
         s2, U = s2[::-1][:n_out], U[:, ::-1][:, :n_out]
         s = np.sqrt(np.maximum(s2, 0.0))
@@ -177,8 +278,8 @@ def block_lanczos(solve: Callable[[np.ndarray], np.ndarray], K: sp.spmatrix, M: 
         for _ in range(1 if ok.all() else 2):
             if rigid is not None:
                 _project_out(Qn, rigid, MR)
-            _project_out(Qn, Q[:, :m], MQ[:, :m])
-        MQn = M @ Qn
+            rows.project_out(Qn, Q[:, :m], MQ[:, :m])
+        MQn = rows.spmm("M", Qn)
         d = np.sqrt(np.einsum("ij,ij->j", Qn, MQn))
         Qn, MQn, B = Qn / d, MQn / d, B * d[:, None]
         for _ in range(1 if ok.all() else 2):
@@ -222,8 +323,8 @@ def block_lanczos(solve: Callable[[np.ndarray], np.ndarray], K: sp.spmatrix, M: 
             # Thick restart: keep the best Ritz vectors, continue from the last block.
             keep = int(min(p - 1, max(k_chk + b, (m_max - b) // 2)))
             Yk = Y[:, :keep]
-            Qk = _mm(Q[:, :p], Yk)
-            MQk = _mm(MQ[:, :p], Yk)
+            Qk = rows.mm(Q[:, :p], Yk)
+            MQk = rows.mm(MQ[:, :p], Yk)
             last_Q, last_MQ = Q[:, p:m].copy(), MQ[:, p:m].copy()
             coup = T[p:m, :p] @ Yk
             w = m - p
@@ -260,7 +361,7 @@ def block_lanczos(solve: Callable[[np.ndarray], np.ndarray], K: sp.spmatrix, M: 
             C[p:m] += _project_out(W, Q[:, p:m], MQ[:, p:m])
         if rigid is not None:
             _project_out(W, rigid, MR)
-        C += _project_out(W, Q[:, :m], MQ[:, :m])
+        C += rows.project_out(W, Q[:, :m], MQ[:, :m])
         T[:m, p:m] = C
         raw = np.sqrt(np.sum(C * C, axis=0))
         b_new = min(b, n_space - m)
@@ -303,7 +404,7 @@ def block_lanczos(solve: Callable[[np.ndarray], np.ndarray], K: sp.spmatrix, M: 
         # Between those products, ||(K - sigma M) Q_next c|| <= rho ||c|| with rho calibrated at the
         # last one predicts them (no sparse product) until the prediction nears the target.
         if mw is None or len(mw) < k:
-            mw = np.linalg.norm(_mm(MQ[:, :p], Y[:, :k]), axis=0)
+            mw = np.linalg.norm(rows.mm(MQ[:, :p], Y[:, :k]), axis=0)
         need = np.full(k, tol) if acc is None else np.pad(acc, (0, max(0, k - len(acc))), mode="edge")[:k]
         scale = np.abs(lam[:k] - sigma) / np.maximum(2.0 * np.abs(lam[:k]) * mw[:k], 1e-300)
         exact = True
@@ -312,7 +413,7 @@ def block_lanczos(solve: Callable[[np.ndarray], np.ndarray], K: sp.spmatrix, M: 
             cn = np.linalg.norm(c, axis=0)
             pred = None if rho is None else rho * cn * scale
             if pred is None or np.max(pred / need) <= 100.0 or n_blocks % 4 == 0 or n_blocks >= max_blocks:
-                Z = K @ Q[:, p:m] - sigma * MQ[:, p:m]
+                Z = rows.spmm("K", Q[:, p:m]) - sigma * MQ[:, p:m]
                 zc = np.sqrt(np.maximum(np.einsum("ik,ik->k", c, _mm(Z, Z, True) @ c), 0))
                 rho = float(np.max(zc / np.maximum(cn, 1e-300)))
                 est = zc * scale
@@ -336,7 +437,7 @@ def block_lanczos(solve: Callable[[np.ndarray], np.ndarray], K: sp.spmatrix, M: 
             # True check with the exact K and M (and the round-off level of every residual).
             t = time.perf_counter()
             n_checks += 1
-            best = rayleigh_ritz(K, M, _mm(Q[:, :p], Y[:, :k_chk]), rigid, MR, abs_K, tol)
+            best = rayleigh_ritz(K, M, rows.mm(Q[:, :p], Y[:, :k_chk]), rigid, MR, abs_K, tol, rows)
             _, _, res, floor = best
             acc = np.maximum(tol, ROUNDOFF_FACTOR * floor)
             q = float(np.max(res[:k] / acc[:k]))
@@ -348,7 +449,7 @@ def block_lanczos(solve: Callable[[np.ndarray], np.ndarray], K: sp.spmatrix, M: 
             worst_hist.clear()
 
     if best is None:  # gave up before any true check
-        best = rayleigh_ritz(K, M, _mm(Q[:, :p], Y[:, :k_chk]), rigid, MR)
+        best = rayleigh_ritz(K, M, rows.mm(Q[:, :p], Y[:, :k_chk]), rigid, MR, rows=rows)
         acc = np.full(k_chk, tol)
     lam_c, V, res, floor = best
     converged = bool(np.all(res[:k] <= acc[:k]))
@@ -358,11 +459,11 @@ def block_lanczos(solve: Callable[[np.ndarray], np.ndarray], K: sp.spmatrix, M: 
         # round-off that the long Krylov recurrences leave in the Ritz vectors; it brings modes far
         # below the top of the spectrum down to their round-off level.
         t = time.perf_counter()
-        V2 = np.asfortranarray(solve(np.asfortranarray(M @ V)))
+        V2 = np.asfortranarray(solve(rows.spmm("M", V)))
         t_solve += time.perf_counter() - t
         n_solved += V.shape[1]
         n_polish = 1
-        pol = rayleigh_ritz(K, M, V2, rigid, MR, abs_K, tol)
+        pol = rayleigh_ritz(K, M, V2, rigid, MR, abs_K, tol, rows)
         acc2 = np.maximum(tol, ROUNDOFF_FACTOR * pol[3])
         if np.max(pol[2][:k] / acc2[:k]) < np.max(res[:k] / acc[:k]):
             lam_c, V, res, floor = pol

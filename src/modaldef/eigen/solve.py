@@ -25,7 +25,10 @@ from .lanczos import block_lanczos, relative_residuals
 # Thread pools: CHOLMOD's BLAS (system OpenBLAS) uses both cores for the factor and the
 # back-solves; the BLAS bundled with numpy/scipy is kept to one thread, because its idle
 # threads spin and slow the CHOLMOD calls that follow (measured on 2 cores: two numpy threads
-# made the block back-solves ~25% slower and the orthogonalization no faster).
+# made the block back-solves ~25% slower and the orthogonalization no faster).  CHOLMOD's 8-column
+# back-solve does use the second BLAS thread: 0.206 -> 0.167 s on a quiet machine (but 1 thread is
+# faster when other work shares the cores).  The second core also serves half of the Lanczos
+# products, through a worker thread (lanczos.THREADS).
 THREAD_LIMITS = {"libscipy_openblas": 1, "libopenblas": 2}
 
 # Block size of the Lanczos method (vectors per back-solve), chosen by measurement on a 200k-tet
