@@ -7,6 +7,7 @@ Every (case, method) runs in a fresh process, so peak RSS is its own.
     python benchmarks/bench_eigen.py                       # both cases, both methods
     python benchmarks/bench_eigen.py --methods lanczos --block 8 12 16
     python benchmarks/bench_eigen.py --solves              # back-solve cost per vector by block size
+    python benchmarks/bench_eigen.py --solves --solve-threads 1 2 --repeat 9   # b=8, CHOLMOD BLAS 1 vs 2 threads
 
 Measured on 2 cores shared with other jobs (one run each, same invocation; repeated runs varied
 by up to 2x with the load, the factorization most: 4.5 s when quieter), 40 modes:
@@ -23,6 +24,13 @@ b=1 0.11 s, 4 0.24 s, 8 0.28 s, 12 0.31 s, 16 0.36 s, 24 0.45 s, 64 1.07 s; the 
 needed for 40 modes at 1e-10 grows with the block (b=1 ~120, 2: 140, 4: 180, 8: 248, 12: 312,
 16: 368, 24: 456, 32: 544 vectors), which with the O(n N^2) full reorthogonalization makes
 b = 8..12 the optimum.  Eigenvalues of both methods agree to 1e-14.
+
+Threads (2 shared cores; --solves --solve-threads 1 2): the b=8 back-solve takes 0.206 s with
+CHOLMOD's BLAS on 1 thread and 0.167 s on 2 on a quiet machine, but 1 thread wins when other work
+runs (Lanczos back-solves 7.6 s vs 9.3 s, medians of 14 rounds at load 2-5).  scikit-sparse holds
+the GIL in the solve, so two Python threads of 4 columns each take as long as the two run in turn
+(0.41-0.46 s, ~2x one 8-column solve).  The Lanczos products split over a worker thread
+(lanczos.THREADS) are what the second core does between back-solves.
 """
 from __future__ import annotations
 
@@ -80,8 +88,9 @@ def child(cells: int, case: str, method: str, block: int, modes: int) -> dict:
             "eigenvalues": res.eigenvalues.tolist(), "info": info}
 
 
-def solve_costs(cells: int, blocks: list[int], repeat: int) -> None:
-    """Seconds per back-solve and per vector for several block sizes (min over repeats, interleaved)."""
+def solve_costs(cells: int, blocks: list[int], repeat: int, threads: list[int]) -> None:
+    """Seconds per back-solve and per vector for several block sizes and thread counts of CHOLMOD's
+    BLAS (min and median over repeats, interleaved)."""
     from threadpoolctl import threadpool_limits
 
     from modaldef.eigen.solve import THREAD_LIMITS, factorize
@@ -92,15 +101,20 @@ def solve_costs(cells: int, blocks: list[int], repeat: int) -> None:
         solve, backend = factorize(K + 1000.0 * M)
         print(f"factor ({backend}): {time.perf_counter() - t:.2f} s")
         rng = np.random.default_rng(0)
-        best = {b: np.inf for b in blocks}
-        for _ in range(repeat):
+        times: dict[tuple[int, int], list[float]] = {(b, th): [] for b in blocks for th in threads}
+        for r in range(repeat):
             for b in blocks:
                 B = np.asfortranarray(rng.standard_normal((K.shape[0], b)))
-                t = time.perf_counter()
-                solve(B)
-                best[b] = min(best[b], time.perf_counter() - t)
+                for th in (threads if r % 2 == 0 else threads[::-1]):
+                    with threadpool_limits(limits={"libopenblas": th}):
+                        t = time.perf_counter()
+                        solve(B)
+                        times[(b, th)].append(time.perf_counter() - t)
     for b in blocks:
-        print(f"block {b:3d}: {best[b]:.3f} s per solve, {1e3 * best[b] / b:6.1f} ms per vector")
+        for th in threads:
+            best, med = min(times[(b, th)]), float(np.median(times[(b, th)]))
+            print(f"block {b:3d}, {th} BLAS thread{'s' if th > 1 else ' '}: {best:.3f} s per solve (median {med:.3f}), "
+                  f"{1e3 * best / b:6.1f} ms per vector")
 
 
 def main(argv=None) -> None:
@@ -113,13 +127,17 @@ def main(argv=None) -> None:
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--json", help="write all results to this file")
     ap.add_argument("--solves", action="store_true", help="only time back-solves by block size")
+    ap.add_argument("--solve-threads", type=int, nargs="+", default=[2],
+                    help="with --solves: thread counts of CHOLMOD's BLAS to compare (e.g. 1 2)")
     ap.add_argument("--child", nargs=3, metavar=("CASE", "METHOD", "BLOCK"), help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.child:
         print(json.dumps(child(a.cells, a.child[0], a.child[1], int(a.child[2]), a.modes)))
         return
     if a.solves:
-        solve_costs(a.cells, sorted(set(a.block) | {1, 4, 8, 12, 16, 24, 32, 64}), max(a.repeat, 3))
+        # One thread count: the cost by block size; several: the given block sizes only.
+        blocks = sorted(set(a.block) | {1, 4, 8, 12, 16, 24, 32, 64}) if len(a.solve_threads) == 1 else a.block
+        solve_costs(a.cells, blocks, max(a.repeat, 3), a.solve_threads)
         return
     rows = []
     for _ in range(a.repeat):
