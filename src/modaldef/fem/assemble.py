@@ -18,8 +18,9 @@ from .element import element_mass_weights, element_stiffness, shape_gradients
 
 # Element stiffness chunks are shared between the calling thread and one worker thread (numpy's
 # broadcast products release the GIL); 1 keeps them all on the calling thread.  Measured on 2
-# shared cores (box 32^3, 196,608 tets, fresh processes, 8 pairs): the "assemble K, M" stage
-# 0.74-1.00 s -> 0.57-0.73 s (median of 4 per case and run), lower in 16 of 16 pairs.
+# shared cores (box 32^3, 196,608 tets, fresh processes, interleaved pairs): the "assemble K, M"
+# stage 0.74-1.00 s -> 0.57-0.73 s (medians), lower in 16 of 16 pairs at a load of ~2, but in
+# only 6 of 12 when other work kept both cores busy (the worker then has no core to run on).
 THREADS = 2 if (os.cpu_count() or 1) >= 2 else 1
 _POOL: dict[int, ThreadPoolExecutor] = {}  # by process id: a forked child makes its own
 
