@@ -117,8 +117,13 @@ def _points(bodies: BodySet, rows: Rows, side: int):
             b = int(b)
             sel = np.nonzero(body_ids == b)[0]
             body = bodies.bodies[b]
-            X = np.einsum("ej,ejk->ek", w[sel], body.point_rest[pts[sel]])
-            Bp = np.einsum("ej,ejkl->ekl", w[sel], body.point_basis[pts[sel]])
+            ws, ps = w[sel], pts[sel]
+            if not ws[:, 1:].any() and np.all(ws[:, 0] == 1.0):
+                # vertex points (ground contacts, the vertex side of a pair): no combination
+                X, Bp = body.point_rest[ps[:, 0]], body.point_basis[ps[:, 0]]
+            else:
+                X = np.einsum("ej,ejk->ek", ws, body.point_rest[ps])
+                Bp = np.einsum("ej,ejkl->ekl", ws, body.point_basis[ps])
             out.append((b, sel, X, Bp))
         rows._sides[side] = out
     return rows._sides[side]
