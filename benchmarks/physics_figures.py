@@ -33,9 +33,9 @@ from modaldef.rigid import (
     make_body,
     make_body_set,
 )
-from modaldef.rigid.motion import world_points
 from modaldef.scene import Scene
 from tests.contact.helpers import box, scene
+from tests.contact.test_joints import _joint_error   # what the joint test measures
 
 TOL = 2e-4          # test_ground.py: the penetration tolerance its scenes state [m]
 G = 9.81
@@ -314,22 +314,6 @@ def friction():
 
 
 # ---- 5. joints (tests/contact/test_joints.py) --------------------------------------------------------
-def _joint_error(sc):
-    err = 0.0
-    rows = sc.world.joint_rows
-    for r in range(0, len(rows), 3):
-        a, pa = int(rows.body_a[r]), int(rows.pts_a[r, 0])
-        p = world_points(sc.bodies, sc.state, a, slice(pa, pa + 1))[0]
-        b = int(rows.body_b[r])
-        if b >= 0:
-            pb = int(rows.pts_b[r, 0])
-            q = world_points(sc.bodies, sc.state, b, slice(pb, pb + 1))[0]
-        else:
-            q = rows.world_b[r]
-        err = max(err, float(np.linalg.norm(p - q)))
-    return err
-
-
 def joints():
     bodies = [box([0.0, 0.0, 1.0], angular_velocity=[0, 2.0, 0]),
               box([0.2, 0.0, 1.0], velocity=[0, 0.5, 0], angular_velocity=[1.0, 0, 0])]
