@@ -72,10 +72,18 @@ def test_demo_builds_fast_then_uses_the_cache(tmp_path, capsys):
     np.testing.assert_array_equal(demo_cli.demo_model(tmp_path).render_faces, model.render_faces)
 
 
-def test_ctrl_c_stops_cleanly(tmp_path, beam_model):
+def _sigint_ignored_and_blocked():
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_BLOCK, [signal.SIGINT])
+
+
+# A viewer started with SIGINT ignored or blocked (both survive exec: a background job of a
+# non-interactive shell, or a parent with SIGINT masked) must still stop on Ctrl-C; it served on.
+@pytest.mark.parametrize("inherited", [None, _sigint_ignored_and_blocked], ids=["default", "ignored+blocked"])
+def test_ctrl_c_stops_cleanly(tmp_path, beam_model, inherited):
     path = beam_model.save(tmp_path / "beam.npz")
     proc = subprocess.Popen([sys.executable, "-m", "modaldef.cli.main", "view", str(path), "--port", "0"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=inherited)
     try:
         line = proc.stdout.readline()
         assert "http://localhost:" in line

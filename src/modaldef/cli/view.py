@@ -78,12 +78,29 @@ def load_or_precompute(source: str, args):
     return precompute(source, progress=True, **precompute_kwargs(args))
 
 
+def _ctrl_c_stops() -> None:
+    """Make Ctrl-C (SIGINT) raise KeyboardInterrupt here even when this process was started with
+    SIGINT ignored or blocked (both are inherited from the parent across exec: a background job of
+    a non-interactive shell, some launchers, a test runner spawning us while another of its threads
+    has SIGINT masked): the viewer would otherwise serve on and ignore Ctrl-C."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGINT])
+
+
 def _run_viewer(viewer, args) -> int:
     """Start `viewer`, print its URL, run until Ctrl-C (or --duration), stop it cleanly."""
     import time
 
     if args.duration is not None and not args.duration >= 0:
         raise OptionError(f"--duration must be >= 0 seconds, got {args.duration}")
+    _ctrl_c_stops()
     viewer.start()
     try:
         print(f"modaldef viewer: open {viewer.url} in a browser (Ctrl-C stops)", flush=True)
