@@ -35,7 +35,7 @@ from modaldef.rigid import (
 )
 from modaldef.scene import Scene
 from tests.contact.helpers import box, scene
-from tests.contact.test_joints import _joint_error   # what the joint test measures
+from tests.contact.test_joints import _joint_error, hanging_chain   # the joint test's scene and measure
 
 TOL = 2e-4          # test_ground.py: the penetration tolerance its scenes state [m]
 G = 9.81
@@ -315,10 +315,7 @@ def friction():
 
 # ---- 5. joints (tests/contact/test_joints.py) --------------------------------------------------------
 def joints():
-    bodies = [box([0.0, 0.0, 1.0], angular_velocity=[0, 2.0, 0]),
-              box([0.2, 0.0, 1.0], velocity=[0, 0.5, 0], angular_velocity=[1.0, 0, 0])]
-    js = [dict(bodies=[0], point=[-0.1, -0.1, 1.1]), dict(bodies=[0, 1], point=[0.1, 0.0, 1.0])]
-    sc = Scene.from_dict(scene(bodies, ground=False, joint=js))
+    sc = hanging_chain()
     size = sc.bodies.bodies[0].size
     worst = 0.0
     for _ in range(600):

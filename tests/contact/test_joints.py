@@ -22,12 +22,16 @@ def _joint_error(sc):
     return err
 
 
-def test_ball_joints_hold_points_together():
-    # a two-box chain hanging from the world at a corner, swinging and spinning under gravity
+def hanging_chain() -> Scene:
+    """A two-box chain hanging from the world at a corner, swinging and spinning under gravity."""
     bodies = [box([0.0, 0.0, 1.0], angular_velocity=[0, 2.0, 0]),
               box([0.2, 0.0, 1.0], velocity=[0, 0.5, 0], angular_velocity=[1.0, 0, 0])]
     joints = [dict(bodies=[0], point=[-0.1, -0.1, 1.1]), dict(bodies=[0, 1], point=[0.1, 0.0, 1.0])]
-    sc = Scene.from_dict(scene(bodies, ground=False, joint=joints))
+    return Scene.from_dict(scene(bodies, ground=False, joint=joints))
+
+
+def test_ball_joints_hold_points_together():
+    sc = hanging_chain()
     size = sc.bodies.bodies[0].size
     worst = 0.0
     for _ in range(600):
