@@ -151,14 +151,9 @@ def linearize(bodies: BodySet, state: State, rows: Rows, R: np.ndarray | None = 
     return Linearization(len(rows), entries, bodies.world_inertia_inv(R))
 
 
-def response(bodies: BodySet, lin: Linearization, c_t: float, c_r: float, c_m: np.ndarray | float) -> np.ndarray:
-    """K (n_rows, n_rows): row response to unit multipliers (see the module docstring)."""
-    return responses(bodies, lin, [(c_t, c_r, c_m)])[0]
-
-
 def responses(bodies: BodySet, lin: Linearization, coefs) -> list:
-    """[K (n_rows, n_rows)] for several (c_t, c_r, c_m): the rigid products of each body are made
-    once and shared."""
+    """[K (n_rows, n_rows)] for several (c_t, c_r, c_m) (see the module docstring), dense: the
+    reference `part_responses` is tested against; the rigid products of each body are made once."""
     out = [np.zeros((lin.n_rows, lin.n_rows)) for _ in coefs]
     for b, (sel, _, Jt, Jr, Jm) in lin.entries.items():
         Tt = Jt @ Jt.T / bodies.mass[b]
