@@ -35,7 +35,7 @@ from modaldef.rigid import (
 )
 from modaldef.scene import Scene
 from tests.contact.helpers import box, scene
-from tests.contact.test_joints import _joint_error, hanging_chain   # the joint test's scene and measure
+from tests.contact.test_joints import hanging_chain, worst_joint_error   # the joint test's scene and measure
 
 TOL = 2e-4          # test_ground.py: the penetration tolerance its scenes state [m]
 G = 9.81
@@ -317,10 +317,7 @@ def friction():
 def joints():
     sc = hanging_chain()
     size = sc.bodies.bodies[0].size
-    worst = 0.0
-    for _ in range(600):
-        sc.step()
-        worst = max(worst, _joint_error(sc))
+    worst = worst_joint_error(sc, 600)
     scn = ("two 0.2 m boxes (6 modes, E 1e5 Pa) in a chain of ball joints hanging from the world at a corner, "
            "swinging and spinning under gravity, dt 1 ms, 0.6 s")
     row("joints", scn, f"largest separation of joined points / body size ({size:.3g} m); speed at the end [m/s]",

@@ -30,13 +30,19 @@ def hanging_chain() -> Scene:
     return Scene.from_dict(scene(bodies, ground=False, joint=joints))
 
 
+def worst_joint_error(sc, steps: int) -> float:
+    """The largest separation of joined points [m] over `steps` steps of `sc`."""
+    worst = 0.0
+    for _ in range(steps):
+        sc.step()
+        worst = max(worst, _joint_error(sc))
+    return worst
+
+
 def test_ball_joints_hold_points_together():
     sc = hanging_chain()
     size = sc.bodies.bodies[0].size
-    worst = 0.0
-    for _ in range(600):
-        sc.step()
-        worst = max(worst, _joint_error(sc))
+    worst = worst_joint_error(sc, 600)
     assert worst <= 1e-6 * size, worst
     # and it moved (the chain swings)
     assert np.linalg.norm(sc.velocities) > 0.1
