@@ -8,7 +8,12 @@ fastest here) runs on the same mesh in the same invocation, and its eigenvalues 
 Then meshes of the sizes of the paper's Table 1 (Hauser, Shen & O'Brien 2003), next to its times.
 
     python benchmarks/bench_precompute.py            # the full run (CalculiX takes minutes)
+    python benchmarks/bench_precompute.py --repeat 1 # one precompute per case instead of 3
     python benchmarks/bench_precompute.py --quick    # a small smoke run, nothing written
+
+Each big-box case runs --repeat times (default 3, in rounds over the four cases, each in a fresh
+process): the machines this runs on are shared and the same run varies by 10-20 %.  The tables show
+the run with the median total, and the range of the totals.
 
 Writes the tables to stdout and to benchmarks/results/precompute.md, and puts them in
 benchmarks/README.md between the precompute markers.
@@ -141,10 +146,23 @@ def _git_version(shas: set[str]) -> str:
             + (" plus uncommitted eigensolver changes" if dirty else "") + f"; {used}")
 
 
-def big_tables(runs: dict, ccx: dict) -> list[str]:
-    """Main table (one row per run), stage table, goals."""
-    out = ["| run | mass | nodes | tets | modes | total | assemble | eigen | other stages | peak RSS | "
-           "CalculiX / modaldef time | max rel. eigenvalue error vs CalculiX |",
+def median_run(rs: list[dict]) -> dict:
+    """The run with the median total (the lower middle one of an even count)."""
+    return sorted(rs, key=lambda r: r["total_s"])[(len(rs) - 1) // 2]
+
+
+def _range(rs: list[dict]) -> str:
+    t = sorted(r["total_s"] for r in rs)
+    return f" ({t[0]:.1f}–{t[-1]:.1f})" if len(t) > 1 else ""
+
+
+def big_tables(runs: dict, ccx: dict, every: dict | None = None) -> list[str]:
+    """Main table (one row per case: its median run), stage table, goals.  every: case -> all its runs."""
+    every = every or {k: [r] for k, r in runs.items()}
+    n_rep = max(len(v) for v in every.values())
+    out = [f"| run | mass | nodes | tets | modes | total{' (range of ' + str(n_rep) + ')' if n_rep > 1 else ''} | "
+           "assemble | eigen | other stages | peak RSS | CalculiX / modaldef time | "
+           "max rel. eigenvalue error vs CalculiX |",
            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for (bc, mass), r in runs.items():
         t = r["timings_s"]
@@ -158,7 +176,8 @@ def big_tables(runs: dict, ccx: dict) -> list[str]:
                 a, b = np.asarray(r["eigenvalues"]), np.asarray(c["eigenvalues"])
                 err = f"{np.max(np.abs(a - b) / np.abs(b)):.1e}"
         out.append(f"| modaldef {bc} | {mass} | {r['n_nodes']:,} | {r['n_tets']:,} | {r['n_modes']} | "
-                   f"{r['total_s']:.1f} s | {asm:.1f} s | {eig:.1f} s | {other:.1f} s | {_gb(r['peak_rss_bytes'])} | "
+                   f"{r['total_s']:.1f} s{_range(every[(bc, mass)])} | {asm:.1f} s | {eig:.1f} s | {other:.1f} s | "
+                   f"{_gb(max(x['peak_rss_bytes'] for x in every[(bc, mass)]))} | "
                    f"{ratio} | {err} |")
     for bc, c in ccx.items():
         n = next(r for (b, _), r in runs.items() if b == bc)
@@ -178,11 +197,17 @@ def big_tables(runs: dict, ccx: dict) -> list[str]:
     out.append("| **total (precompute call)** | " + " | ".join(f"**{r['total_s']:.2f}**" for r in runs.values()) + " |")
 
     worst_t = max(r["total_s"] for r in runs.values())
-    worst_m = max(r["peak_rss_bytes"] for r in runs.values())
+    slowest = max(x["total_s"] for v in every.values() for x in v)
+    n_over = sum(x["total_s"] > GOALS["total_s"] for v in every.values() for x in v)
+    n_all = sum(len(v) for v in every.values())
+    worst_m = max(x["peak_rss_bytes"] for v in every.values() for x in v)
     speedups = [ccx[bc]["total_s"] / r["total_s"] for (bc, mass), r in runs.items() if bc in ccx and mass == "onepoint"]
     ok = lambda cond: "met" if cond else "**not met**"  # noqa: E731
-    out += ["", "| goal | measured (worst run) | |", "|---|---|---|",
-            f"| total ≤ {GOALS['total_s']:.0f} s | {worst_t:.1f} s | {ok(worst_t <= GOALS['total_s'])} |"]
+    label = "worst case's median run" if n_rep > 1 else "worst run"
+    out += ["", f"| goal | measured ({label}) | |", "|---|---|---|",
+            f"| total ≤ {GOALS['total_s']:.0f} s | {worst_t:.1f} s"
+            + (f" (slowest single run {slowest:.1f} s; {n_over} of {n_all} runs over)" if n_rep > 1 else "")
+            + f" | {ok(worst_t <= GOALS['total_s'])} |"]
     if speedups:
         out.append(f"| ≥ {GOALS['speedup']:.0f}× faster than CalculiX | {min(speedups):.1f}× | "
                    f"{ok(min(speedups) >= GOALS['speedup'])} |")
@@ -218,6 +243,7 @@ def main(argv=None) -> int:
     ap.add_argument("--render-only", action="store_true",
                     help=f"rebuild the tables from {RAW.relative_to(ROOT)} without measuring anything")
     ap.add_argument("--no-write", action="store_true", help="print only; do not write results or README")
+    ap.add_argument("--repeat", type=int, default=3, help="precomputes per big-box case (default 3; the median is shown)")
     args = ap.parse_args(argv)
     if args.worker:
         print(json.dumps(worker(json.loads(args.worker))))
@@ -226,17 +252,24 @@ def main(argv=None) -> int:
     sys.path.insert(0, str(ROOT / "src"))
     big = "box:1,1,1:8,8,8" if args.quick else "box:1,1,1:32,32,32"
     modes = 40
-    runs, ccx, paper_rows = {}, {}, []
+    if args.repeat < 1:
+        ap.error(f"--repeat must be at least 1, got {args.repeat}")
+    cases = [(bc, mass) for bc in ("clamped", "free") for mass in ("onepoint", "consistent")]
+    every: dict[tuple, list[dict]] = {c: [] for c in cases}
+    ccx, paper_rows = {}, []
     if args.render_only:
         raw = json.loads(RAW.read_text())
         big, modes, ccx = raw["mesh"], raw["modes"], raw["calculix"]
-        runs = {tuple(k.split(",")): r for k, r in raw["modaldef"].items()}
+        every = {tuple(k.split(",")): v for k, v in raw.get("modaldef_runs", {}).items()}
+        every = every or {tuple(k.split(",")): [r] for k, r in raw["modaldef"].items()}
         paper_rows = [(row, raw["paper_sizes"][row[0]]) for row in PAPER]
-    for bc in ("clamped", "free") if not args.render_only else ():
-        for mass in ("onepoint", "consistent"):
-            print(f"precompute {big} {bc} {mass} ...", file=sys.stderr, flush=True)
-            runs[(bc, mass)] = run_precompute(big, fixed=bc == "clamped", mass=mass, modes=modes)
-            print(f"  {runs[(bc, mass)]['total_s']:.1f} s", file=sys.stderr, flush=True)
+    # In rounds over the cases, so that a slow spell of the machine does not hit one case only.
+    for i in range(args.repeat if not args.render_only else 0):
+        for bc, mass in cases:
+            print(f"precompute {big} {bc} {mass} ({i + 1}/{args.repeat}) ...", file=sys.stderr, flush=True)
+            every[(bc, mass)].append(run_precompute(big, fixed=bc == "clamped", mass=mass, modes=modes))
+            print(f"  {every[(bc, mass)][-1]['total_s']:.1f} s", file=sys.stderr, flush=True)
+    runs = {c: median_run(v) for c, v in every.items()}
     cached = {}
     if args.reuse_calculix and RAW.exists():
         old = json.loads(RAW.read_text())
@@ -261,9 +294,10 @@ def main(argv=None) -> int:
     lines = [f"Regenerate with `{COMMAND}` (CalculiX takes minutes; `--quick` is a smoke run).", "",
              f"Box `{big}` (E = 1 MPa, ν = 0.3, ρ = 1000 kg/m³), {modes} modes, culling off; clamped = the x = 0 "
              "face fixed. Each precompute ran in a fresh process (peak RSS is that process's, interpreter "
-             "included); CalculiX 2.20 ran `*FREQUENCY` on the same mesh with 1 thread. The one-point mass rows "
+             f"included; the largest of the runs), {max(len(v) for v in every.values())} times per case in rounds; "
+             "each row is the run with the median total, with the range of the totals; CalculiX 2.20 ran `*FREQUENCY` on the same mesh with 1 thread. The one-point mass rows "
              "solve CalculiX's eigenproblem; their last column is the largest relative difference of the "
-             f"{modes} eigenvalues.", "", *big_tables(runs, ccx), "",
+             f"{modes} eigenvalues.", "", *big_tables(runs, ccx, every), "",
              "Meshes of the sizes in the paper's Table 1 (consistent mass; the paper's seconds are from 2003 "
              "hardware and its own solver). The paper lists the Bunny with more nodes (37,114) than tets "
              "(15,507), which no tet mesh has; the row matches its tet count.", "",
@@ -271,7 +305,7 @@ def main(argv=None) -> int:
              *(["CalculiX figures reused from an earlier run of this script on the same mesh "
                 "(`--reuse-calculix`).", ""] if any(c.get("reused") for c in ccx.values()) else []),
              f"Eigensolver: {_eigen_version(first)} "
-             f"({_git_version({r['eigen_sha'] for r in [*runs.values(), *(r for _, r in paper_rows)]})}). numpy {np.__version__}, scipy "
+             f"({_git_version({r['eigen_sha'] for r in [*(x for v in every.values() for x in v), *(r for _, r in paper_rows)]})}). numpy {np.__version__}, scipy "
              f"{scipy.__version__}, Python {platform.python_version()}, {os.cpu_count()} CPUs; "
              f"{time.strftime('%Y-%m-%d')}."]
     block = "\n".join(lines) + "\n"
@@ -282,6 +316,7 @@ def main(argv=None) -> int:
         if not args.render_only:
             RAW.write_text(json.dumps({"mesh": big, "modes": modes, "calculix": ccx,
                                        "modaldef": {f"{bc},{mass}": r for (bc, mass), r in runs.items()},
+                                       "modaldef_runs": {f"{bc},{mass}": v for (bc, mass), v in every.items()},
                                        "paper_sizes": {row[0]: r for row, r in paper_rows}}, indent=1) + "\n")
         update_readme(block)
     return 0

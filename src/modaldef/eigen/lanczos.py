@@ -15,9 +15,10 @@ Shapes: n DOFs, Q (n, m) M-orthonormal basis, MQ = M Q, T (m, m), rigid R (n, r)
 from __future__ import annotations
 
 import os
+import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -46,6 +47,9 @@ STALL_FACTOR, STALL_BLOCKS = 2.0, 4
 THREADS = 2 if (os.cpu_count() or 1) >= 2 else 1
 SPLIT_SPARSE = True
 SPLIT_MIN_ROWS = 20_000
+# Take the page faults of the basis columns on the worker during each back-solve (see _prefault):
+# orthogonalization 2.08-2.15 -> 1.69-2.01 s on the 200k-tet box (3 fresh-process pairs).
+PREFAULT = True
 _POOL: dict[int, ThreadPoolExecutor] = {}  # by process id: a forked child makes its own
 
 
@@ -89,6 +93,27 @@ def _worker() -> ThreadPoolExecutor:
         _POOL.clear()
         _POOL[pid] = ThreadPoolExecutor(max_workers=1, thread_name_prefix="modaldef-lanczos")
     return _POOL[pid]
+
+
+def _prefault(arrays: tuple[np.ndarray, ...], cols: slice) -> Future:
+    """Write zeros to arrays[i][:, cols] on the worker thread, returning once it has started.
+
+    The first write to fresh memory costs page faults (~1-3 ms per MB here, transparent huge pages
+    included), and the back-solve that follows holds the GIL while leaving the second core mostly
+    idle (CHOLMOD's 8-column solve gains only ~16% from a second BLAS thread).  The worker takes the
+    GIL before the solve starts and releases it inside numpy's fill, so the faults are taken during
+    the solve.  The caller waits on the future before it writes the columns.
+    """
+    started = threading.Event()
+
+    def run() -> None:
+        started.set()
+        for A in arrays:
+            A[:, cols].fill(0.0)
+
+    fut = _worker().submit(run)
+    started.wait()
+    return fut
 
 
 def _row_halves(A: sp.csr_matrix, h: int) -> tuple[sp.csr_matrix, sp.csr_matrix]:
@@ -195,7 +220,7 @@ def rayleigh_ritz(K: sp.spmatrix, M: sp.spmatrix, V: np.ndarray, R: np.ndarray |
         MV = np.asfortranarray(sla.solve_triangular(L, MV.T, lower=True).T)
     KV = rows.spmm("K", V)
     lam, Z = np.linalg.eigh(_sym(_mm(V, KV, True)))
-    V, MV, KV = _mm(V, Z), _mm(MV, Z), _mm(KV, Z)
+    V, MV, KV = rows.mm(V, Z), rows.mm(MV, Z), rows.mm(KV, Z)
     res = relative_residuals(KV, MV, lam)
     floor = np.zeros_like(res)
     if absK is not None and res.max() > tol_floor:
@@ -316,6 +341,7 @@ def block_lanczos(solve: Callable[[np.ndarray], np.ndarray], K: sp.spmatrix, M: 
     frac = 0.0
     hist = []
     t_solve = t_orth = t_check = 0.0
+    touched = m           # columns [0, touched) of Q and MQ have been written (their pages exist)
     theta, Y, k_chk = np.ones(0), np.zeros((0, 0)), 0   # Ritz data of the latest block
 
     while True:
@@ -339,6 +365,10 @@ def block_lanczos(solve: Callable[[np.ndarray], np.ndarray], K: sp.spmatrix, M: 
             del Qk, MQk, last_Q, last_MQ
 
         # Apply S to the last block: one multi-column back-solve.
+        # Meanwhile the worker takes the page faults of the columns the new block will fill.
+        touch = None
+        if rows.on and PREFAULT and m >= touched and m + b <= Q.shape[1]:
+            touch, touched = _prefault((Q, MQ), slice(m, m + b)), m + b
         t = time.perf_counter()
         W = np.asfortranarray(solve(MQ[:, p:m]))
         t_solve += time.perf_counter() - t
@@ -363,6 +393,8 @@ def block_lanczos(solve: Callable[[np.ndarray], np.ndarray], K: sp.spmatrix, M: 
             _project_out(W, rigid, MR)
         C += rows.project_out(W, Q[:, :m], MQ[:, :m])
         T[:m, p:m] = C
+        if touch is not None:
+            touch.result()  # before any write to the new columns
         raw = np.sqrt(np.sum(C * C, axis=0))
         b_new = min(b, n_space - m)
         p = m
