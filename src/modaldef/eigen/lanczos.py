@@ -196,12 +196,13 @@ def relative_residuals(KW: np.ndarray, MW: np.ndarray, lam: np.ndarray) -> np.nd
 
 def rayleigh_ritz(K: sp.spmatrix, M: sp.spmatrix, V: np.ndarray, R: np.ndarray | None = None,
                   MR: np.ndarray | None = None, absK: Callable[[], sp.spmatrix] | None = None,
-                  tol_floor: float = 0.0, rows: _Rows | None = None):
+                  tol_floor: float = 0.0, rows: _Rows | None = None, n_floor: int | None = None):
     """Exact Rayleigh-Ritz in span(V) (n, k): eigenvalues ascending, M-orthonormal vectors, residuals.
 
     V is M-orthogonalized against R first (rigid modes never come back).  Returns
     (lam, V, res, floor), floor (k,) = the residual that round-off alone gives (eps |K| |w|),
-    computed with absK() = |K| if given and some residual exceeds tol_floor, else zeros.
+    computed with absK() = |K| if given and one of the first n_floor residuals (default: all)
+    exceeds tol_floor, else zeros (one sparse product with k columns: skipped when all converged).
     rows: the threads of the products with K and M (a _Rows over {"K": K, "M": M}).
     """
     rows = rows or _Rows(V.shape[0], 1, {"K": K, "M": M})
@@ -223,7 +224,7 @@ def rayleigh_ritz(K: sp.spmatrix, M: sp.spmatrix, V: np.ndarray, R: np.ndarray |
     V, MV, KV = rows.mm(V, Z), rows.mm(MV, Z), rows.mm(KV, Z)
     res = relative_residuals(KV, MV, lam)
     floor = np.zeros_like(res)
-    if absK is not None and res.max() > tol_floor:
+    if absK is not None and res[:n_floor].max() > tol_floor:
         den = np.linalg.norm(KV, axis=0) + np.abs(lam) * np.linalg.norm(MV, axis=0)
         floor = np.finfo(float).eps * np.linalg.norm(absK() @ np.abs(V), axis=0) / np.where(den > 0, den, 1.0)
     return lam, np.asfortranarray(V), res, floor
@@ -469,7 +470,8 @@ def block_lanczos(solve: Callable[[np.ndarray], np.ndarray], K: sp.spmatrix, M: 
             # True check with the exact K and M (and the round-off level of every residual).
             t = time.perf_counter()
             n_checks += 1
-            best = rayleigh_ritz(K, M, rows.mm(Q[:, :p], Y[:, :k_chk]), rigid, MR, abs_K, tol, rows)
+            # Floors only if a wanted pair misses tol (not for the guard pair k_chk - 1 alone).
+            best = rayleigh_ritz(K, M, rows.mm(Q[:, :p], Y[:, :k_chk]), rigid, MR, abs_K, tol, rows, n_floor=k)
             _, _, res, floor = best
             acc = np.maximum(tol, ROUNDOFF_FACTOR * floor)
             q = float(np.max(res[:k] / acc[:k]))
@@ -495,7 +497,7 @@ def block_lanczos(solve: Callable[[np.ndarray], np.ndarray], K: sp.spmatrix, M: 
         t_solve += time.perf_counter() - t
         n_solved += V.shape[1]
         n_polish = 1
-        pol = rayleigh_ritz(K, M, V2, rigid, MR, abs_K, tol, rows)
+        pol = rayleigh_ritz(K, M, V2, rigid, MR, abs_K, tol, rows, n_floor=k)
         acc2 = np.maximum(tol, ROUNDOFF_FACTOR * pol[3])
         if np.max(pol[2][:k] / acc2[:k]) < np.max(res[:k] / acc[:k]):
             lam_c, V, res, floor = pol

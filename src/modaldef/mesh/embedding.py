@@ -5,7 +5,6 @@ Also the boundary surface of a tet mesh (the default render surface for tet inpu
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 
 def barycentric(nodes: np.ndarray, tets: np.ndarray, tet_ids: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -26,6 +25,8 @@ def locate_points(nodes: np.ndarray, tets: np.ndarray, points: np.ndarray, k: in
     (still an exact affine map there).  Candidates: the k tets with the nearest centroids,
     widened for points that none of them contains.
     """
+    from scipy.spatial import cKDTree  # here: importing scipy.spatial costs ~0.1 s
+
     points = np.asarray(points, dtype=np.float64)
     cent = nodes[tets].mean(axis=1)
     tree = cKDTree(cent)

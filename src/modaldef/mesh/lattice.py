@@ -8,7 +8,6 @@ six Kuhn tets, so the lattice conforms.
 from __future__ import annotations
 
 import numpy as np
-from scipy import ndimage
 
 from ..errors import OptionError
 from .shapes import grid_tets
@@ -51,6 +50,8 @@ def lattice_mesh(surface: SurfaceMesh, n_cells: int = 10, fill_interior: bool = 
     cell = np.clip(np.floor((pts - origin) / h).astype(int), 0, dims - 1) + 1
     occ[cell[:, 0], cell[:, 1], cell[:, 2]] = True
     if fill_interior:
+        from scipy import ndimage  # here: its import takes ~0.07 s
+
         # Outside = empty cells connected (6-neighbour) to the padding; the rest is solid.
         labels, _ = ndimage.label(~occ)
         outside = labels == labels[0, 0, 0]
