@@ -65,33 +65,49 @@ def inside(uv, shrink=0.6, step=1):
     return np.round(c + shrink * (uv[::step] - c)).astype(int)
 
 
+def _camera_state(cam) -> np.ndarray:
+    return np.concatenate([np.asarray(cam.position, float), np.asarray(cam.wxyz, float),
+                           [cam.fov, cam.image_width, cam.image_height]])
+
+
 def test_page_draws_the_bodies(session):
     viewer, page, client = session
     c, cam = viewer.controller, client.camera
-    uvs = [project(cam, c.vertices(b))[0] for b in range(2)]
-    for uv in uvs:
-        assert 0 < uv[:, 0].min() and uv[:, 0].max() < cam.image_width
-        assert 0 < uv[:, 1].min() and uv[:, 1].max() < cam.image_height
-    orange, blue = inside(uvs[0]), inside(uvs[1])
 
-    def colours(img):
-        o, b = img[orange[:, 1], orange[:, 0]], img[blue[:, 1], blue[:, 0]]
+    def look():
+        """(screenshot, projected vertices of both bodies), or None if the camera the page reported
+        changed while the screenshot was taken (the projection would not match the pixels)."""
+        before = _camera_state(cam)
+        uvs = [project(cam, c.vertices(b))[0] for b in range(2)]
+        img = screenshot(page, "scene_loaded.png")
+        return (img, uvs) if np.array_equal(before, _camera_state(cam)) else None
+
+    def colours(img, uvs):
+        (o_u, o_v), (b_u, b_v) = inside(uvs[0]).T, inside(uvs[1]).T
+        o, b = img[o_v, o_u], img[b_v, b_u]
         return (o[:, 0] - o[:, 2]).mean(), (b[:, 2] - b[:, 0]).mean()
 
-    drawn = None
+    drawn, seen = None, None
     for _ in range(15):                                   # software WebGL: the first frames take a while
-        img = screenshot(page, "scene_loaded.png")
-        if min(colours(img)) > 40:
-            drawn = img
-            break
+        got = look()
+        if got is not None:
+            for uv in got[1]:                             # both bodies in the picture
+                assert 0 < uv[:, 0].min() and uv[:, 0].max() < cam.image_width
+                assert 0 < uv[:, 1].min() and uv[:, 1].max() < cam.image_height
+            seen = got
+            if min(colours(*got)) > 40:
+                drawn = got
+                break
         time.sleep(1.0)
-    assert drawn is not None, colours(img)
+    assert seen is not None, "the page's camera never held still for a screenshot"
+    assert drawn is not None, (colours(*seen), _camera_state(cam))
+    img, uvs = drawn
     # Away from both bodies: the ground and the sky, neither orange nor blue.
-    h, w = drawn.shape[:2]
+    h, w = img.shape[:2]
     ys, xs = np.mgrid[20:h - 20:12, 20:w - 20:12]
     grid = np.stack([xs.ravel(), ys.ravel()], 1)
     far = np.min(np.linalg.norm(grid[:, None, :] - np.concatenate(uvs)[None], axis=2), axis=1) > 80
-    bg = drawn[grid[far, 1], grid[far, 0]]
+    bg = img[grid[far, 1], grid[far, 0]]
     assert np.abs(bg[:, 0] - bg[:, 2]).mean() < 20
 
 

@@ -21,10 +21,7 @@ def mass_properties(nodes: np.ndarray, tets: np.ndarray, density: np.ndarray) ->
     com = (m_t[:, None] * X.mean(axis=1)).sum(axis=0) / mass
     Xc = X - com
     s = Xc.sum(axis=1)
-    # sum_t m_t/20 (Xc_t^T Xc_t + s_t s_t^T) as two (4 n_tets, 3)^T (4 n_tets, 3) products
-    # (~20x faster than per-tet einsum products summed afterwards).
-    Y = Xc.reshape(-1, 3)
-    C = ((Y * np.repeat(m_t, 4)[:, None]).T @ Y + (s * m_t[:, None]).T @ s) / 20.0
+    C = (m_t[:, None, None] / 20.0 * (np.einsum("tai,taj->tij", Xc, Xc) + np.einsum("ti,tj->tij", s, s))).sum(axis=0)
     inertia = np.trace(C) * np.eye(3) - C
     return {"mass": mass, "volume": float(vol.sum()), "center_of_mass": com, "inertia": inertia}
 
