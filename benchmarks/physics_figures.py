@@ -141,12 +141,12 @@ def pair():
             "0.02) m, frictionless, no gravity, constraint contact, dt 1 ms, 250 steps")
     sc = Scene.from_dict(scene(bodies([1e-4, 0.0]), ground=False, gravity=[0, 0, 0]))
     m = sc.masses
-    P0 = (m[:, None] * sc.velocities).sum(axis=0)
+    P0 = (m[:, None] * sc.body_velocities).sum(axis=0)
     dP, touched = 0.0, 0
     for _ in range(250):
         sc.step()
         touched = max(touched, sc.contact_count)
-        dP = max(dP, float(np.linalg.norm((m[:, None] * sc.velocities).sum(axis=0) - P0)))
+        dP = max(dP, float(np.linalg.norm((m[:, None] * sc.body_velocities).sum(axis=0) - P0)))
     row(grp, desc + ", modal damping [1e-4, 0]",
         f"total linear momentum: max over steps of abs(P - P0) / abs(P0) ({touched} contacts at most)",
         e(dP / np.linalg.norm(P0)), "end: <= 1e-6 x sum m abs(v) (start + end)")
@@ -165,7 +165,7 @@ def pair():
     row(grp, scn, "energy lost in the impact: (E_end - E0) / E0", f"{(total_energy(sc, False) - E0) / E0:.3g}",
         "< 0")
     row(grp, scn, f"final separating speed v1x - v0x [m/s] (approach 2.5; {sc.contact_count} contacts at the end)",
-        f"{sc.velocities[1, 0] - sc.velocities[0, 0]:.3g}", "> 0.5, 0 contacts")
+        f"{sc.body_velocities[1, 0] - sc.body_velocities[0, 0]:.3g}", "> 0.5, 0 contacts")
 
 
 # ---- 3. ground: penetration, rest, rebound (tests/contact/test_ground.py, test_rest.py) -----------------
@@ -190,7 +190,7 @@ def ground():
     mg = sc.masses[0] * G * 0.1
     row(grp, scn, "10 s at rest: max (E - E_first) / (m g 0.1 m); net change E_end - E_first [J]",
         f"{e(np.max(E - E[0]) / mg)}; {e(E[-1] - E[0])}", "<= 1e-6")
-    row(grp, scn, "speed at the end [m/s]", e(float(np.linalg.norm(sc.velocities[0]))), "< 1e-3")
+    row(grp, scn, "speed at the end [m/s]", e(float(np.linalg.norm(sc.body_velocities[0]))), "< 1e-3")
 
     # fast drop
     sc = Scene.from_dict(scene([box([0, 0, 0.13], velocity=[0, 0, -40.0])], friction=0.0,
@@ -203,7 +203,7 @@ def ground():
     row(grp, scn, "largest penetration at any step [m] vs the tolerance", f"{e(pen)} (tolerance {e(TOL)})",
         f"<= {e(TOL)}")
     row(grp, scn, "centre height [m]; vertical velocity [m/s] at the end (it bounced)",
-        f"{sc.positions[0, 2]:.3f}; {sc.velocities[0, 2]:+.2f}", "height > 0.09")
+        f"{sc.body_positions[0, 2]:.3f}; {sc.body_velocities[0, 2]:+.2f}", "height > 0.09")
 
 
 def rest():
@@ -232,8 +232,8 @@ def rest():
             for _ in range(round(10.0 / DT)):
                 sc.step()
                 energy.append(total_energy(sc))
-                speed = max(speed, np.linalg.norm(sc.velocities[0])
-                            + 0.5 * size * np.linalg.norm(sc.angular_velocities[0]))
+                speed = max(speed, np.linalg.norm(sc.body_velocities[0])
+                            + 0.5 * size * np.linalg.norm(sc.body_angular_velocities[0]))
                 pen = max(pen, penetration(sc))
             energy = np.array(energy)
             rise = float(np.max(energy - np.minimum.accumulate(energy)))
@@ -257,7 +257,7 @@ def rebound():
         z = []
         for _ in range(700):
             sc.step()
-            z.append(sc.positions[0, 2])
+            z.append(sc.body_positions[0, 2])
         z = np.array(z)
         hit = int(np.argmin(z[:400]))
         h[name] = float(z[hit:].max() - 0.1)
@@ -277,7 +277,7 @@ def friction():
         v = []
         for _ in range(400):
             sc.step()
-            v.append(sc.velocities[0, 0])
+            v.append(sc.body_velocities[0, 0])
         v = np.array(v)
         t = 1e-3 * np.arange(1, 401)
         sel = (t > 0.1) & (t < 0.4)
@@ -295,13 +295,13 @@ def friction():
             sc = Scene.from_dict(scene([box(list(0.1001 * np.array(n)), orientation=q, young=1e6)],
                                        ground=[dict(point=[0, 0, 0], normal=n, friction=mu)],
                                        friction_model=model, penetration_tolerance=TOL))
-            p0 = sc.positions[0].copy()
+            p0 = sc.body_positions[0].copy()
             vmax = 0.0
             for _ in range(steps):
                 sc.step()
-                vmax = max(vmax, float(np.linalg.norm(sc.velocities[0])))
-            slip = float(np.linalg.norm(sc.positions[0] - p0))
-            vend = float(np.linalg.norm(sc.velocities[0]))
+                vmax = max(vmax, float(np.linalg.norm(sc.body_velocities[0])))
+            slip = float(np.linalg.norm(sc.body_positions[0] - p0))
+            vend = float(np.linalg.norm(sc.body_velocities[0]))
             scn = (f"0.2 m box (E 1e6 Pa) on a slope of {frac:g} atan(mu) = {np.degrees(theta):.1f} deg, mu = 0.5, "
                    f"{model} friction, dt 1 ms, {steps * 1e-3:g} s")
             if frac < 1:
@@ -321,7 +321,7 @@ def joints():
     scn = ("two 0.2 m boxes (6 modes, E 1e5 Pa) in a chain of ball joints hanging from the world at a corner, "
            "swinging and spinning under gravity, dt 1 ms, 0.6 s")
     row("joints", scn, f"largest separation of joined points / body size ({size:.3g} m); speed at the end [m/s]",
-        f"{e(worst / size)}; {np.linalg.norm(sc.velocities):.3g}", "<= 1e-6; > 0.1")
+        f"{e(worst / size)}; {np.linalg.norm(sc.body_velocities):.3g}", "<= 1e-6; > 0.1")
 
 
 # ---- 6. penalty vs constraint (tests/contact/test_ground.py) -------------------------------------------
@@ -331,8 +331,8 @@ def penalty_vs_constraint():
         sc = Scene.from_dict(scene([box([0, 0, 0.1005], young=1e6)], contact=mode, friction=0.5,
                                    penalty_stiffness=2e5))
         sc.step(1500)
-        heights[mode] = float(sc.positions[0, 2])
-        speeds[mode] = float(np.linalg.norm(sc.velocities[0]))
+        heights[mode] = float(sc.body_positions[0, 2])
+        speeds[mode] = float(np.linalg.norm(sc.body_velocities[0]))
         mass = float(sc.masses[0])
     scn = ("0.2 m box (E 1e6 Pa) released 0.5 mm above a mu = 0.5 ground, dt 1 ms, 1.5 s; penalty stiffness "
            "2e5 N/m per point")

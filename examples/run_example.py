@@ -27,7 +27,7 @@ def main(argv=None) -> dict:
         from modaldef.export.video import save_npz, write_video
 
         (save_npz if a.output.endswith(".npz") else lambda o, r: write_video(o, r, scene.spec))(a.output, rec)
-    print(f"{a.name}: t = {scene.time:.3f} s, positions {scene.positions.round(4).tolist()}", file=sys.stderr)
+    print(f"{a.name}: t = {scene.time:.3f} s, positions {scene.body_positions.round(4).tolist()}", file=sys.stderr)
     return rec
 
 

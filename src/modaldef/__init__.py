@@ -14,6 +14,7 @@ __version__ = "0.1.0"
 from .errors import MeshError, ModaldefError, ModaldefWarning, ModelFileError, OptionError
 from .model import FORMAT_VERSION, ModalModel, load
 from .scene import Scene
+from .runtime.points import Points
 from .runtime.simulation import Simulation
 
 
@@ -24,5 +25,5 @@ def precompute(*args, **kwargs) -> ModalModel:
     return _precompute(*args, **kwargs)
 
 
-__all__ = ["precompute", "load", "ModalModel", "Scene", "Simulation", "FORMAT_VERSION", "ModaldefError", "MeshError",
+__all__ = ["precompute", "load", "ModalModel", "Scene", "Simulation", "Points", "FORMAT_VERSION", "ModaldefError", "MeshError",
            "OptionError", "ModelFileError", "ModaldefWarning", "__version__"]

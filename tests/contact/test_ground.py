@@ -36,7 +36,7 @@ def test_drop_no_penetration_comes_to_rest_no_energy_gain():
     E = np.array(E)
     assert min(gaps) >= -TOL
     assert np.max(E - E[0]) <= 1e-6 * abs(sc.masses[0] * 9.81 * 0.1)
-    assert np.linalg.norm(sc.velocities[0]) < 1e-3
+    assert np.linalg.norm(sc.body_velocities[0]) < 1e-3
     assert sc.contact_count >= 3
 
 
@@ -46,7 +46,7 @@ def test_fast_body_does_not_tunnel_through_the_ground():
                                penetration_tolerance=TOL, dt=1e-2))
     gaps = _run(sc, 30, fn=lambda s: s.min_ground_gap())
     assert min(gaps) >= -TOL, min(gaps)
-    assert sc.positions[0, 2] > 0.09
+    assert sc.body_positions[0, 2] > 0.09
 
 
 def _bounce_height(young, damping):
@@ -54,7 +54,7 @@ def _bounce_height(young, damping):
     # (bending, shear) do not hold: with 6 the rebound would hang on how round-off breaks the symmetry
     sc = Scene.from_dict(scene([box([0, 0, 0.35], young=young, damping=damping, modes=20)], friction=0.0,
                                penetration_tolerance=TOL))
-    z = np.array(_run(sc, 700, fn=lambda s: s.positions[0, 2]))
+    z = np.array(_run(sc, 700, fn=lambda s: s.body_positions[0, 2]))
     hit = int(np.argmin(z[:400]))
     return float(z[hit:].max() - 0.1)
 
@@ -71,7 +71,7 @@ def test_sliding_box_decelerates_at_mu_g(model):
     mu = 0.3
     sc = Scene.from_dict(scene([box([0, 0, 0.1001], velocity=[2.0, 0, 0], young=1e6)], friction=mu,
                                friction_model=model, penetration_tolerance=TOL))
-    v = np.array(_run(sc, 400, fn=lambda s: s.velocities[0, 0]))
+    v = np.array(_run(sc, 400, fn=lambda s: s.body_velocities[0, 0]))
     t = 1e-3 * np.arange(1, 401)
     sel = (t > 0.1) & (t < 0.4)                     # sliding throughout (stops near 0.68 s)
     a = -np.polyfit(t[sel], v[sel], 1)[0]
@@ -89,9 +89,9 @@ def test_box_sticks_on_a_slope_below_atan_mu(model):
     sc = Scene.from_dict(scene([box(list(c), orientation=q, young=1e6)],
                                ground=[dict(point=[0, 0, 0], normal=n, friction=mu)],
                                friction_model=model, penetration_tolerance=TOL))
-    p0 = sc.positions[0].copy()
+    p0 = sc.body_positions[0].copy()
     _run(sc, 400)
-    slip = np.linalg.norm(sc.positions[0] - p0)
+    slip = np.linalg.norm(sc.body_positions[0] - p0)
     assert slip < 2e-3, slip
     # and above atan mu it slides
     theta2 = 1.3 * np.arctan(mu)
@@ -100,9 +100,9 @@ def test_box_sticks_on_a_slope_below_atan_mu(model):
     sc2 = Scene.from_dict(scene([box(list(0.1001 * np.array(n2)), orientation=q2, young=1e6)],
                                 ground=[dict(point=[0, 0, 0], normal=n2, friction=mu)],
                                 friction_model=model, penetration_tolerance=TOL))
-    p0 = sc2.positions[0].copy()
+    p0 = sc2.body_positions[0].copy()
     _run(sc2, 200)
-    assert np.linalg.norm(sc2.positions[0] - p0) > 0.01
+    assert np.linalg.norm(sc2.body_positions[0] - p0) > 0.01
 
 
 def test_penalty_and_constraint_agree_on_rest_height():
@@ -111,7 +111,7 @@ def test_penalty_and_constraint_agree_on_rest_height():
         sc = Scene.from_dict(scene([box([0, 0, 0.1005], young=1e6)], contact=mode, friction=0.5,
                                    penalty_stiffness=2e5))
         _run(sc, 1500)
-        heights[mode] = sc.positions[0, 2]
-        assert np.linalg.norm(sc.velocities[0]) < 1e-2
+        heights[mode] = sc.body_positions[0, 2]
+        assert np.linalg.norm(sc.body_velocities[0]) < 1e-2
     # penalty sinks by about m g / (k n_points): 78.5 / (2e5 * 9) = 4e-5 m
     assert abs(heights["constraint"] - heights["penalty"]) < 1e-4, heights

@@ -45,4 +45,4 @@ def test_ball_joints_hold_points_together():
     worst = worst_joint_error(sc, 600)
     assert worst <= 1e-6 * size, worst
     # and it moved (the chain swings)
-    assert np.linalg.norm(sc.velocities) > 0.1
+    assert np.linalg.norm(sc.body_velocities) > 0.1

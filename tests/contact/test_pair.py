@@ -14,18 +14,18 @@ def test_head_on_collision_conserves_momentum_and_separates():
                   density=500)]
     sc = Scene.from_dict(scene(bodies, ground=False, gravity=[0, 0, 0]))
     m = sc.masses
-    P0 = (m[:, None] * sc.velocities).sum(axis=0)
+    P0 = (m[:, None] * sc.body_velocities).sum(axis=0)
     touched = 0
     for _ in range(250):
         sc.step()
         touched = max(touched, sc.contact_count)
-    P1 = (m[:, None] * sc.velocities).sum(axis=0)
-    scale = np.sum(m * np.linalg.norm(sc.velocities, axis=1)) + np.sum(m * np.linalg.norm([[1.5, 0, 0], [1, 0, 0]], axis=1))
+    P1 = (m[:, None] * sc.body_velocities).sum(axis=0)
+    scale = np.sum(m * np.linalg.norm(sc.body_velocities, axis=1)) + np.sum(m * np.linalg.norm([[1.5, 0, 0], [1, 0, 0]], axis=1))
     assert touched > 0
     assert np.linalg.norm(P1 - P0) <= 1e-6 * scale
     # they bounced apart: relative velocity reversed, and no overlap at the end
-    assert sc.velocities[1, 0] - sc.velocities[0, 0] > 0
-    assert sc.positions[1, 0] - sc.positions[0, 0] > 0.2
+    assert sc.body_velocities[1, 0] - sc.body_velocities[0, 0] > 0
+    assert sc.body_positions[1, 0] - sc.body_positions[0, 0] > 0.2
 
 
 def _total_energy(sc):
@@ -53,5 +53,5 @@ def test_head_on_collision_adds_no_energy():
     assert rise <= 1e-9 * E0, rise                   # round-off: nothing rises above the lowest so far
     assert _total_energy(sc) < E0
     # and they separated: moving apart, out of contact
-    assert sc.velocities[1, 0] - sc.velocities[0, 0] > 0.5
+    assert sc.body_velocities[1, 0] - sc.body_velocities[0, 0] > 0.5
     assert sc.contact_count == 0

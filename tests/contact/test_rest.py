@@ -48,7 +48,7 @@ def test_dropped_body_comes_to_rest_and_gains_no_energy(which, model):
     for _ in range(int(round(10.0 / DT))):                               # 10 s at rest
         sc.step()
         energy.append(_total_energy(sc))
-        speed.append(np.linalg.norm(sc.velocities[0]) + 0.5 * size * np.linalg.norm(sc.angular_velocities[0]))
+        speed.append(np.linalg.norm(sc.body_velocities[0]) + 0.5 * size * np.linalg.norm(sc.body_angular_velocities[0]))
         gap.append(sc.min_ground_gap())
     energy = np.array(energy)
     rise = np.max(energy - np.minimum.accumulate(energy))                # above the lowest energy so far

@@ -31,12 +31,12 @@ def test_soft_box_sticks_without_creep(slope):
     body["position"] = list(np.array([0, 0, 1.0]) - (probe.min_ground_gap() - 1e-4) * n)
     sc = Scene.from_dict(scene([body], ground=ground, friction_model="coulomb", dt=DT))
     sc.step(int(round(SETTLE / DT)))
-    p0 = sc.positions[0].copy()
+    p0 = sc.body_positions[0].copy()
     speed = []
     for _ in range(int(round(WINDOW / DT))):
         sc.step()
-        speed.append(float(np.linalg.norm(sc.velocities[0])))
-    drift = float(np.linalg.norm(sc.positions[0] - p0)) / WINDOW
+        speed.append(float(np.linalg.norm(sc.body_velocities[0])))
+    drift = float(np.linalg.norm(sc.body_positions[0] - p0)) / WINDOW
     assert max(speed) < MAX_SPEED, max(speed)
     assert drift < MAX_DRIFT, drift
     assert sc.contact_count >= 4

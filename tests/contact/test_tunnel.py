@@ -49,19 +49,19 @@ def _plates(speed, swept=True):
 
 def test_thin_plates_collide_below_half_their_thickness_per_step():
     sc, _ = _plates(20.0)                  # 20 mm a step: half the 40 mm they have together
-    assert sc.positions[1, 2] - sc.positions[0, 2] >= 0.02 - 1e-3     # B stayed on top of A
-    assert sc.velocities[1, 2] - sc.velocities[0, 2] >= -1e-6          # and no longer approaches
+    assert sc.body_positions[1, 2] - sc.body_positions[0, 2] >= 0.02 - 1e-3     # B stayed on top of A
+    assert sc.body_velocities[1, 2] - sc.body_velocities[0, 2] >= -1e-6          # and no longer approaches
 
 
 @pytest.mark.parametrize("speed", [150.0, 400.0])
 def test_thin_plates_collide_beyond_both_thicknesses_per_step(speed):
     # 150 and 400 mm a step against 40 mm of plates: no end of a step sees them overlap
     sc, _ = _plates(speed, swept=False)
-    assert sc.positions[1, 2] - sc.positions[0, 2] < -0.5                # without the sweep: through
+    assert sc.body_positions[1, 2] - sc.body_positions[0, 2] < -0.5                # without the sweep: through
     sc, backups = _plates(speed)
     assert backups >= 1
-    assert sc.positions[1, 2] - sc.positions[0, 2] >= 0.02 - 1e-3     # B stayed on top of A
-    assert sc.velocities[1, 2] - sc.velocities[0, 2] >= -1e-6          # and no longer approaches
+    assert sc.body_positions[1, 2] - sc.body_positions[0, 2] >= 0.02 - 1e-3     # B stayed on top of A
+    assert sc.body_velocities[1, 2] - sc.body_velocities[0, 2] >= -1e-6          # and no longer approaches
 
 
 def _cube_at_plate(v_normal, v_tangent, tilt_deg, swept=True, steps=25, offset=0.0):
@@ -79,13 +79,13 @@ def _cube_at_plate(v_normal, v_tangent, tilt_deg, swept=True, steps=25, offset=0
               box(start.tolist(), shape=CUBE, velocity=v.tolist(), friction=0.0, young=1e9)]
     sc = Scene.from_dict(scene(bodies, ground=False, gravity=[0, 0, 0], dt=DT))
     sc.world = dataclasses.replace(sc.world, swept=swept)
-    momenta, heights, backups = [sc.masses @ sc.velocities], [], 0
+    momenta, heights, backups = [sc.masses @ sc.body_velocities], [], 0
     for _ in range(steps):
         sc.step()
         backups += sc.info.n_backups
-        normal = quat.to_matrix(sc.orientations[0]) @ [0, 0, 1.0]
-        heights.append(normal @ (sc.positions[1] - sc.positions[0]))
-        momenta.append(sc.masses @ sc.velocities)
+        normal = quat.to_matrix(sc.body_orientations[0]) @ [0, 0, 1.0]
+        heights.append(normal @ (sc.body_positions[1] - sc.body_positions[0]))
+        momenta.append(sc.masses @ sc.body_velocities)
     return sc, np.array(heights), backups, np.array(momenta)
 
 
@@ -101,8 +101,8 @@ def test_fast_cube_bounces_off_a_thin_plate_at_an_angle(v_normal, v_tangent, til
     # never through the plate: the cube's centre stays the two half widths above its mid-plane
     # (less the penetration tolerance), and at the end it moves away from the plate
     assert heights.min() >= 0.03 - 2 * sc.world.penetration_tolerance
-    normal = quat.to_matrix(sc.orientations[0]) @ [0, 0, 1.0]
-    assert normal @ (sc.velocities[1] - sc.velocities[0]) > 0
+    normal = quat.to_matrix(sc.body_orientations[0]) @ [0, 0, 1.0]
+    assert normal @ (sc.body_velocities[1] - sc.body_velocities[0]) > 0
 
 
 def test_momentum_is_conserved_across_a_caught_impact():
@@ -111,7 +111,7 @@ def test_momentum_is_conserved_across_a_caught_impact():
     # velocity
     sc, heights, backups, momenta = _cube_at_plate(200, 100, 30)
     assert backups >= 1 and heights.min() > 0.02
-    scale = float(np.sum(sc.masses * np.linalg.norm(sc.velocities, axis=1))) + np.linalg.norm(momenta[0])
+    scale = float(np.sum(sc.masses * np.linalg.norm(sc.body_velocities, axis=1))) + np.linalg.norm(momenta[0])
     assert np.max(np.linalg.norm(momenta - momenta[0], axis=1)) <= 1e-6 * scale
 
 
@@ -151,7 +151,7 @@ def test_a_fast_close_pass_is_not_backed_up(case, monkeypatch):
         for _ in range(8):
             sc.step()
             backups += sc.info.n_backups
-            out.append(np.concatenate([sc.positions.ravel(), sc.velocities.ravel(), sc.orientations.ravel()]))
+            out.append(np.concatenate([sc.body_positions.ravel(), sc.body_velocities.ravel(), sc.body_orientations.ravel()]))
         return np.array(out), backups
 
     samples = _sample_count(monkeypatch)

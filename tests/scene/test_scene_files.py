@@ -111,4 +111,4 @@ def test_blas_threads_leave_the_result_alone(tmp_path):
     b = Scene.from_toml(_write(tmp_path, GOOD.replace("dt = 0.001", "dt = 0.001\nblas_threads = 0"), "b.toml"))
     a.step(30)
     b.step(30)
-    assert np.allclose(a.positions, b.positions, rtol=0, atol=1e-12)
+    assert np.allclose(a.body_positions, b.body_positions, rtol=0, atol=1e-12)

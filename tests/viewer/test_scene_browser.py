@@ -114,7 +114,7 @@ def test_page_draws_the_bodies(session):
 def test_mouse_drag_pulls_a_body_the_way_the_mouse_goes(session):
     viewer, page, client = session
     c, cam = viewer.controller, client.camera
-    x0 = c.scene.positions[0]
+    x0 = c.scene.body_positions[0]
     top = x0 + [0.0, 0.0, 0.15]                           # the middle of the big box's top face
     hit = c.pick(cam.position, top - cam.position)
     assert hit is not None and hit.body == 0 and np.linalg.norm(hit.position - top) < 1e-3
@@ -131,31 +131,31 @@ def test_mouse_drag_pulls_a_body_the_way_the_mouse_goes(session):
     assert g.body == 0 and np.linalg.norm(g.local - [0, 0, 0.15]) < 0.03   # the point under the mouse
 
     def moved():
-        (u2, v2), = project(cam, c.scene.positions[0])[0]
+        (u2, v2), = project(cam, c.scene.body_positions[0])[0]
         d = np.array([u2 - cu, v2 - cv])
         return d @ drag / (drag @ drag) > 0.6 and abs(d[0] * drag[1] - d[1] * drag[0]) / (drag @ drag) < 0.25
 
-    assert wait_for(moved, timeout=10), (project(cam, c.scene.positions[0])[0], (cu, cv))
-    assert c.scene.positions[0, 2] - x0[2] > 0.05 and c.vertices(0)[:, 2].min() > 0.02   # off the ground
+    assert wait_for(moved, timeout=10), (project(cam, c.scene.body_positions[0])[0], (cu, cv))
+    assert c.scene.body_positions[0, 2] - x0[2] > 0.05 and c.vertices(0)[:, 2].min() > 0.02   # off the ground
     screenshot(page, "scene_mid_drag.png")
     page.mouse.up()
     assert wait_for(lambda: not c.grabs, timeout=10), "the drag never ended on the server"
     # Let go: it falls back onto the ground.
     assert wait_for(lambda: c.vertices(0)[:, 2].min() < 2e-3, timeout=15)
-    assert c.scene.held_forces == {}
+    assert c.scene.held_forces == ()
     assert not any(e.startswith("poke") for e in c.events)   # a drag is not a click
 
 
 def test_a_click_pokes_a_body(session):
     viewer, page, client = session
     c, cam = viewer.controller, client.camera
-    x0 = c.scene.positions[1]
+    x0 = c.scene.body_positions[1]
     (u, v), = project(cam, x0 + [0.0, 0.0, 0.1])[0]      # the small box's top face
     page.mouse.click(u, v)
     assert wait_for(lambda: any(e.startswith("poke body 1") for e in c.events), timeout=10)
     # Knocked along the view ray: it slides away from the camera, over the ground.
     ray = (x0 - cam.position) / np.linalg.norm(x0 - cam.position)
-    assert wait_for(lambda: (c.scene.positions[1] - x0)[:2] @ ray[:2] > 0.005, timeout=10)
+    assert wait_for(lambda: (c.scene.body_positions[1] - x0)[:2] @ ray[:2] > 0.005, timeout=10)
 
 
 def test_server_shuts_down_cleanly(session):

@@ -47,7 +47,7 @@ def run_for(c: SceneController, seconds: float, tick: float = 0.02) -> None:
 
 def grab_top(c: SceneController, xy=(0.03, 0.02)):
     """Grab the top face of body 0 by a ray straight down through (x, y); the camera looks along +y."""
-    x = c.scene.positions[0]
+    x = c.scene.body_positions[0]
     hit = c.pick([x[0] + xy[0], x[1] + xy[1], 1.0], [0, 0, -1])
     assert hit is not None and hit.body == 0
     return hit, c.grab(hit, view_direction=[0, 1, 0])
@@ -58,13 +58,13 @@ def test_dragging_up_lifts_the_body_off_the_ground(density):
     c = controller(density=density)
     run_for(c, 0.1)
     assert c.scene.contact_count > 0                      # resting on the ground
-    z0 = c.scene.positions[0, 2]
+    z0 = c.scene.body_positions[0, 2]
     hit, g = grab_top(c)
     target = hit.position + [0.0, 0.0, 0.2]
     c.drag_to(target)
     run_for(c, 1.2)
     # The body followed the pointer up, off the ground, against gravity ...
-    assert c.scene.positions[0, 2] - z0 > 0.14
+    assert c.scene.body_positions[0, 2] - z0 > 0.14
     assert c.scene.contact_count == 0 and c.scene.min_ground_gap() > 0.1
     # ... the grabbed point hangs just below the pointer (sag = g / (2 pi f)^2, the same for any mass) ...
     p = c.point_position(0, g.point)
@@ -82,10 +82,10 @@ def test_the_grabbed_point_is_the_picked_one_and_moves_with_the_body():
     # Pull it sideways and down: the body swings and turns; the grabbed point stays the same material point.
     c.drag_to(hit.position + [0.25, 0.0, -0.15])
     run_for(c, 1.0)
-    R = quat.to_matrix(c.scene.orientations[0])
+    R = quat.to_matrix(c.scene.body_orientations[0])
     assert np.degrees(np.arccos((np.trace(R) - 1) / 2)) > 10          # it turned
     p = c.point_position(0, g.point)
-    local = R.T @ (p - c.scene.positions[0])
+    local = R.T @ (p - c.scene.body_positions[0])
     assert np.linalg.norm(local - g.local) < 0.01 * c.size             # same body-frame point, up to deformation
     assert np.linalg.norm(p - (hit.position + [0.25, 0.0, -0.15])) < 0.02   # and it is the point that was pulled there
     pts, _ = c.frame().grabs[0]
@@ -101,14 +101,14 @@ def test_release_throws_the_body():
         pointer = pointer + 0.02 * u
         c.drag_to(pointer)
         c.advance(0.02, budget=math.inf)
-    v = c.scene.velocities[0]
+    v = c.scene.body_velocities[0]
     assert v @ u / (u @ u) > 0.8 and np.linalg.norm(np.cross(v, u)) < 0.3 * np.linalg.norm(u) ** 2
-    assert c.release() and not c.grabs and c.scene.held_forces == {}
-    v0, x0, t0 = c.scene.velocities[0], c.scene.positions[0], c.sim_time
+    assert c.release() and not c.grabs and c.scene.held_forces == ()
+    v0, x0, t0 = c.scene.body_velocities[0], c.scene.body_positions[0], c.sim_time
     run_for(c, 0.5)
     # Free flight: the velocity it had when let go, kept (no force, no gravity).
-    np.testing.assert_allclose(c.scene.velocities[0], v0, atol=1e-9)
-    np.testing.assert_allclose(c.scene.positions[0], x0 + v0 * (c.sim_time - t0), atol=1e-9)
+    np.testing.assert_allclose(c.scene.body_velocities[0], v0, atol=1e-9)
+    np.testing.assert_allclose(c.scene.body_positions[0], x0 + v0 * (c.sim_time - t0), atol=1e-9)
 
 
 def test_the_grab_force_is_capped():
@@ -128,18 +128,18 @@ def test_a_click_pokes_with_the_impulse_it_says():
     hit = c.pick(o, d)
     j = c.poke(hit, d)
     np.testing.assert_allclose(j, POKE_SPEED * c.masses[0] * d)
-    L0 = c.scene.angular_momenta[0]
+    L0 = c.scene.body_angular_momenta[0]
     c.single_step(2)
-    np.testing.assert_allclose(c.scene.velocities[0], j / c.masses[0], rtol=1e-9, atol=1e-12)   # held over one step
-    np.testing.assert_allclose(c.scene.angular_momenta[0] - L0, np.cross(hit.position, j), rtol=1e-6, atol=1e-12)
-    assert c.scene.held_forces == {}
+    np.testing.assert_allclose(c.scene.body_velocities[0], j / c.masses[0], rtol=1e-9, atol=1e-12)   # held over one step
+    np.testing.assert_allclose(c.scene.body_angular_momenta[0] - L0, np.cross(hit.position, j), rtol=1e-6, atol=1e-12)
+    assert c.scene.held_forces == ()
     assert c.click([5, 5, 5], [0, 0, 1]) == "miss"
     assert c.click(o, d) == "poke"
 
 
 def test_pause_single_step_and_reset_restore_the_start():
     c = controller()
-    x0, v0 = c.scene.positions, c.scene.velocities
+    x0, v0 = c.scene.body_positions, c.scene.body_velocities
     hit, _ = grab_top(c)
     c.drag_to(hit.position + [0.1, 0, 0.2])
     run_for(c, 0.3)
@@ -151,11 +151,11 @@ def test_pause_single_step_and_reset_restore_the_start():
     assert c.steps_per_frame == round(1 / (60 * c.dt))
     c.set_paused(False)
     assert c.advance(0.01, budget=math.inf) == 10
-    assert np.linalg.norm(c.scene.positions[0] - x0[0]) > 0.05
+    assert np.linalg.norm(c.scene.body_positions[0] - x0[0]) > 0.05
     assert c.reset()
-    assert c.sim_time == 0.0 and c.steps == 0 and c.grabs == {} and c.scene.held_forces == {}
-    np.testing.assert_array_equal(c.scene.positions, x0)
-    np.testing.assert_array_equal(c.scene.velocities, v0)
+    assert c.sim_time == 0.0 and c.steps == 0 and c.grabs == {} and c.scene.held_forces == ()
+    np.testing.assert_array_equal(c.scene.body_positions, x0)
+    np.testing.assert_array_equal(c.scene.body_velocities, v0)
     np.testing.assert_allclose(c.scene.vertices(0), modaldef.Scene.from_dict(scene_dict()).vertices(0))
 
 
@@ -165,7 +165,7 @@ def test_reset_reads_the_file_again_and_survives_a_broken_one(tmp_path):
     c = SceneController.from_toml(path)
     assert c.dt == 0.002 and c.source == "s.toml"
     path.write_text(path.read_text().replace("[0, 0, 1]", "[0, 0, 2]"))
-    assert c.reset() and c.scene.positions[0, 2] == 2.0
+    assert c.reset() and c.scene.body_positions[0, 2] == 2.0
     path.write_text(path.read_text().replace("modes", "modez"))
     run_for(c, 0.1)
     assert not c.reset()                                    # the running scene is kept
@@ -179,18 +179,18 @@ def test_reset_reads_the_file_again_and_survives_a_broken_one(tmp_path):
 def test_gravity_switch():
     c = controller(ground=False, position=(0, 0, 1))
     run_for(c, 0.1)
-    assert c.scene.velocities[0, 2] == pytest.approx(-9.81 * 0.1, rel=1e-6)
+    assert c.scene.body_velocities[0, 2] == pytest.approx(-9.81 * 0.1, rel=1e-6)
     c.set_gravity(False)
-    v = c.scene.velocities[0]
+    v = c.scene.body_velocities[0]
     run_for(c, 0.1)
-    np.testing.assert_allclose(c.scene.velocities[0], v, atol=1e-12)
+    np.testing.assert_allclose(c.scene.body_velocities[0], v, atol=1e-12)
     assert c.describe()["potential"] == 0.0
     c.reset()                                               # the switch survives a reset
     run_for(c, 0.1)
-    assert c.scene.velocities[0, 2] == 0.0
+    assert c.scene.body_velocities[0, 2] == 0.0
     c.set_gravity(True)
     run_for(c, 0.1)
-    assert c.scene.velocities[0, 2] < -0.9
+    assert c.scene.body_velocities[0, 2] < -0.9
     assert not controller(gravity=False).gravity_available
 
 
@@ -265,22 +265,29 @@ def test_a_slow_scene_runs_slower_than_real_time_without_piling_up_lag(monkeypat
     assert gained <= wall + 2 * c.max_lag                 # (a step in flight at the switch, one capped catch-up)
 
 
-def test_held_forces_replace_and_release():
+def test_held_forces_set_and_release():
     scene = modaldef.Scene.from_dict(scene_dict(gravity=False, ground=False, position=(0, 0, 0)))
     m = scene.masses[0]
-    scene.hold_force("a", 0, [1.0, 0, 0])
-    scene.hold_force("a", 0, [0, 2.0, 0])                  # replaces
-    scene.hold_force("b", 0, [0, 0, 3.0], point=[0.1, 0, 0])
-    assert set(scene.held_forces) == {"a", "b"}
-    np.testing.assert_allclose(scene.held_forces["b"][2], np.cross([0.1, 0, 0], [0, 0, 3.0]))
-    scene.step(100)
-    np.testing.assert_allclose(scene.velocities[0], np.array([0, 2.0, 3.0]) * 0.1 / m, rtol=1e-9)
-    assert scene.release_force("a") and scene.release_force("b") and not scene.release_force("b")
-    v = scene.velocities[0]
+    a = scene.hold_force(0, None, [1.0, 0, 0])
+    a.set([0, 2.0, 0])                                     # replaces its force
+    p = scene.surface_point(0, [0.1, 0, 0])
+    r = scene.point_positions(0, p)[0] - scene.body_positions[0]
+    b = scene.hold_force(0, p, [0, 0, 3.0])
+    assert scene.held_forces == (a, b)
+    L0 = scene.body_angular_momenta[0]
+    scene.step(1)
+    np.testing.assert_allclose(scene.body_angular_momenta[0] - L0, np.cross(r, [0, 0, 3.0]) * scene.dt, rtol=1e-9)
+    scene.step(99)
+    np.testing.assert_allclose(scene.body_velocities[0], np.array([0, 2.0, 3.0]) * 0.1 / m, rtol=1e-9)
+    a.release()
+    b.release()
+    b.release()                                            # idempotent
+    assert scene.held_forces == ()
+    v = scene.body_velocities[0]
     scene.step(10)
-    np.testing.assert_allclose(scene.velocities[0], v, atol=1e-15)
-    with pytest.raises(IndexError):
-        scene.hold_force("c", 3, [0, 0, 1])
+    np.testing.assert_allclose(scene.body_velocities[0], v, atol=1e-15)
+    with pytest.raises(OptionError, match="body 3 is not in the scene"):
+        scene.hold_force(3, None, [0, 0, 1])
 
 
 def test_rejects_bad_parameters():

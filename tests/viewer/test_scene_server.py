@@ -95,7 +95,7 @@ def test_surfaces_follow_the_simulation(viewer):
 def test_grab_markers_follow_a_grab(viewer):
     c = viewer.controller
     c.set_paused(True)
-    x = c.scene.positions[0]
+    x = c.scene.body_positions[0]
     hit = c.pick(x + [0.02, 0.01, 1.0], [0, 0, -1])
     c.grab(hit, view_direction=[0, 1, 0])
     c.drag_to(hit.position + [0, 0, 0.3])

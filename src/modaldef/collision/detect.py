@@ -180,6 +180,8 @@ def ground_contacts(bodies: BodySet, cm: CollisionModel, geom: Geometry, margin:
             V = geom.verts[b]
             gap = (V - plane.point) @ plane.normal
             sel = np.nonzero(gap < margin)[0]
+            if body.anchored:
+                sel = sel[body.movable[sel]]       # fixed nodes' vertices never move: no contact
             if not len(sel):
                 continue
             m = len(sel)
@@ -288,7 +290,14 @@ def pair_contacts(bodies: BodySet, cm: CollisionModel, geom: Geometry, a: int, b
             c = Contacts(np.full(m, a, np.int64), np.full(m, b, np.int64), A.faces[f], w, pb, wb,
                          geom.verts[b][v], -n, gap, np.full(m, mu), np.full(m, -1, np.int64), wt)
         parts.append(c)
-    return Contacts.concatenate(parts)
+    out = Contacts.concatenate(parts)
+    if A.anchored and Bd.anchored and len(out):
+        # two anchored bodies: a contact between points that neither body's modes can move
+        # (fixed vertices against fixed vertices) has no response; it is left out
+        mob_a = np.any(A.movable[out.pts_a] & (out.w_a != 0), axis=1)
+        mob_b = np.any(Bd.movable[out.pts_b] & (out.w_b != 0), axis=1)
+        out = out.take(mob_a | mob_b)
+    return out
 
 
 def detect(bodies: BodySet, cm: CollisionModel, geom: Geometry, margin: float) -> Contacts:

@@ -116,8 +116,10 @@ def sweep_bounds(bodies: BodySet) -> SweepBounds:
     gamma = np.asarray(bodies.gamma, float)
     with np.errstate(divide="ignore"):
         damp = np.where(gamma > 0, np.minimum(1.0, np.sqrt(lam) / gamma), 1.0)
-    return SweepBounds(thick, spacing, float(spacing.min()) if B else np.inf, radius, 1.0 / bodies.mass,
-                       1.0 / bodies.principal_moments.min(axis=1), reach, lam, np.sqrt(lam), damp,
+    free = ~bodies.anchored
+    return SweepBounds(thick, spacing, float(spacing.min()) if B else np.inf, radius,
+                       np.where(free, 1.0 / bodies.mass, 0.0),
+                       np.where(free, 1.0 / bodies.principal_moments.min(axis=1), 0.0), reach, lam, np.sqrt(lam), damp,
                        Wk, W, np.asarray(bodies.mode_offsets[:-1]), modeless if len(modeless) else None)
 
 

@@ -157,9 +157,10 @@ def problem(contacts, joint_rows: Rows | None) -> ContactProblem:
     """Rows for contacts (normals, tangents where mu > 0) and joint rows (kept with the contacts:
     both stages of a step ask for the same)."""
     key = ("problem", id(joint_rows))
-    if key not in contacts.cache:
-        contacts.cache[key] = _problem(contacts, joint_rows)
-    return contacts.cache[key]
+    got = contacts.cache.get(key)
+    if got is None or got[0] is not joint_rows:        # (an id can be reused once its rows are gone)
+        got = contacts.cache[key] = (joint_rows, _problem(contacts, joint_rows))
+    return got[1]
 
 
 def _problem(contacts, joint_rows: Rows | None) -> ContactProblem:
@@ -233,7 +234,10 @@ def project_penetrations(bodies, state, contacts, joint_rows, solver, slop: floa
         if not np.any(deep[nc[nc < m]]):
             continue
         Kp = K.sub(nc)
-        Kp = Kp + 1e-6 * float(np.max(np.diag(Kp))) * np.eye(len(nc))
+        top = float(np.max(np.diag(Kp)))
+        if not top > 0:
+            continue                   # anchored bodies only: no frame to move (the force stage holds them)
+        Kp = Kp + 1e-6 * top * np.eye(len(nc))
         p[nc] = solver(Kp, c[nc], normal.lower[nc], normal.upper[nc])
     F, tau, _ = generalized(bodies, lin, p, state.modal.shape[1])
     if not np.any(F) and not np.any(tau):
@@ -244,24 +248,31 @@ def project_penetrations(bodies, state, contacts, joint_rows, solver, slop: floa
     out.position += F / bodies.mass[:, None]
     rot = np.einsum("bij,bj->bi", lin.Iw, tau)
     out.orientation = quat.normalize(quat.multiply(quat.from_rotation_vector(rot), state.orientation))
-    return out, True
+    return bodies.pin_frames(out, state), True
 
 
 def velocity_stage(bodies, state, contacts, joint_rows, friction_model: str, solver,
-                   approach_tol: float):
-    """Impulses at contacts that approach faster than approach_tol [m/s] and at joints.
+                   approach_tol: float, joint_velocity: np.ndarray | None = None, record: dict | None = None):
+    """Impulses at contacts that approach faster than approach_tol [m/s] and at joints (whose rows
+    get the relative velocity joint_velocity (n_joint_rows,), default zero: a moving constraint
+    target's velocity).
 
-    Returns (new state, normal impulses (m,) or None when nothing approached)."""
+    Returns (new state, normal impulses (m,) or None when nothing approached); record: a dict that
+    receives "joint" (n_joint_rows,), the joint rows' impulses [N s]."""
     from .rows import apply_impulse
 
     nj = 0 if joint_rows is None else len(joint_rows)
     if len(contacts) == 0 and nj == 0:
         return state, None
     prob = problem(contacts, joint_rows)
-    v = row_velocities(bodies, state, prob.rows)
+    v_now = row_velocities(bodies, state, prob.rows)
     m = prob.n_contacts
+    v = v_now
+    if joint_velocity is not None and nj:
+        v = v_now.copy()
+        v[m:m + nj] -= joint_velocity
     if nj == 0 and not np.any(v[:m] < -approach_tol):
-        _keep_velocities(prob, state, v)
+        _keep_velocities(prob, state, v_now)
         return state, None
     lin, K = _linear(bodies, state, prob)
     lam = np.zeros(len(prob.rows))
@@ -274,7 +285,9 @@ def velocity_stage(bodies, state, contacts, joint_rows, friction_model: str, sol
                               Ks[k:, k:], vs[k:], Ks[:k, k:], Ks[k:, :k], friction_model, solver)
         lam[sel] = np.concatenate([lam_n, lam_t])
     out = apply_impulse(bodies, state, lin, lam)
-    _keep_velocities(prob, out, v + K @ lam)          # the impulse response is exact for velocities
+    _keep_velocities(prob, out, v_now + K @ lam)      # the impulse response is exact for velocities
+    if record is not None:
+        record["joint"] = lam[m:m + nj].copy()
     return out, lam[:m]
 
 
@@ -516,7 +529,7 @@ def _held(Kp, Kv, Ki, K1, e, v0, vt, dx, lo, up, fric, mu, h, friction_model, so
 
 def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows, friction_model: str,
                 solver, inertial: bool = False, iters: int = 12, gap_tol: float = np.inf, slop: float = 0.0,
-                settle: float = 0.0):
+                settle: float = 0.0, record: dict | None = None):
     """Held contact and joint forces over the next h [s], and friction impulses at its start (see
     the module docstring).
 
@@ -527,7 +540,8 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
     gaps of the contacts miss their linear prediction by more (the rotation over the step is not
     linear in the torque: fast spins), the normal forces are re-solved with the miss added (two
     Newton corrections at most).  slop [m]: penetrations at the start shallower than this are held
-    where they are rather than pushed out (no energy gain at rest)."""
+    where they are rather than pushed out (no energy gain at rest).  record: a dict that receives
+    "joint" (n_joint_rows,), the held multipliers [N] of the joint rows."""
     from ..rigid.motion import advance, nudge
     from .rows import apply_impulse
 
@@ -666,13 +680,48 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
         jr = np.arange(prob.n_contacts, nn)
         Kjj = Kp.sub(jr)
         rj = rows.take(jr)
-        for _ in range(2):
+        # (quadratic convergence: a few iterations take a fast-moving target to round-off; the
+        # bound is 64 ulps of the largest coordinate of the rows' world points)
+        tol = 64.0 * float(np.spacing(max(float(np.max(np.abs(state.position), initial=0.0)),
+                                          float(np.max(np.abs(rj.world_b), initial=0.0)), 1e-3)))
+        for _ in range(6):
             gen = generalized(bodies, lin, lam, n_modes)
             end = advance(bodies, transitions, start, h, ext[0] + gen[0], ext[1] + gen[1], ext[2] + gen[2],
                           inertial=inertial)
             res = row_values(bodies, end, rj)
-            if np.max(np.abs(res)) < 1e-13:
+            if np.max(np.abs(res)) < max(tol, 1e-13):
                 break
             lam[jr] -= np.linalg.lstsq(Kjj, res, rcond=None)[0]
         end = None
+    if record is not None:
+        record["joint"] = lam[prob.n_contacts:nn].copy()
     return generalized(bodies, lin, lam, n_modes), lam[:prob.n_contacts], start, end
+
+
+def settle_equalities(bodies, start, end, rows, held: np.ndarray, h: float, velocity=None):
+    """The end state of a sub-step with its equality rows' (joints, position constraints)
+    velocities settled the RATTLE way, and the impulse (n_rows,) [N s] that did it.
+
+    The force stage holds the rows' multipliers `held` (n_rows,) [N] over the sub-step so that
+    the points end where they must; the same held force also kicks the velocities for the whole
+    sub-step, which is a first-order energy error (a pendulum on a joint gains energy at a rate
+    proportional to the step).  As RATTLE does, the second half of that kick is taken back (at
+    the start state's lever arms, where it was given) and replaced by the impulse at the end
+    state that gives the rows their target relative velocity `velocity` (n_rows,), default zero.
+    Positions are untouched, so the points stay where the force stage put them."""
+    from .rows import apply_impulse
+
+    if rows is None or len(rows) == 0:
+        return end, np.zeros(0)
+    lin0 = linearize(bodies, start, rows)
+    back = -0.5 * h * held
+    mid = apply_impulse(bodies, end, lin0, back)
+    lin1 = linearize(bodies, mid, rows)
+    v = row_velocities(bodies, mid, rows)
+    if velocity is not None:
+        v = v - velocity
+    from .rows import responses
+
+    K = responses(bodies, lin1, [(1.0, 1.0, 1.0)])[0]
+    mu = lstsq_min_norm(K, -v, 1e-12)
+    return apply_impulse(bodies, mid, lin1, mu), back + mu

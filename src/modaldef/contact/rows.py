@@ -151,13 +151,21 @@ def linearize(bodies: BodySet, state: State, rows: Rows, R: np.ndarray | None = 
     return Linearization(len(rows), entries, bodies.world_inertia_inv(R))
 
 
+def _rigid_products(bodies: BodySet, lin: Linearization, b: int, Jt, Jr):
+    """(Jt Jt^T / m, Jr I_w^-1 Jr^T) of body b's rows: its frame's response; zeros for an
+    anchored body (its frame does not move)."""
+    if bodies.bodies[b].anchored:
+        z = np.zeros((len(Jt), len(Jt)))
+        return z, z
+    return Jt @ Jt.T / bodies.mass[b], Jr @ lin.Iw[b] @ Jr.T
+
+
 def responses(bodies: BodySet, lin: Linearization, coefs) -> list:
     """[K (n_rows, n_rows)] for several (c_t, c_r, c_m) (see the module docstring), dense: the
     reference `part_responses` is tested against; the rigid products of each body are made once."""
     out = [np.zeros((lin.n_rows, lin.n_rows)) for _ in coefs]
     for b, (sel, _, Jt, Jr, Jm) in lin.entries.items():
-        Tt = Jt @ Jt.T / bodies.mass[b]
-        Tr = Jr @ lin.Iw[b] @ Jr.T
+        Tt, Tr = _rigid_products(bodies, lin, b, Jt, Jr)
         ix = np.ix_(sel, sel)
         s = bodies.modes_of(b)
         for K, (c_t, c_r, c_m) in zip(out, coefs):
@@ -274,7 +282,7 @@ def part_responses(bodies: BodySet, lin: Linearization, coefs, part_rows, index=
     rigid = lin.__dict__.setdefault("_rigid", {})        # the rigid products, made once per linearization
     for b, (sel, _, Jt, Jr, Jm) in lin.entries.items():
         if b not in rigid:
-            rigid[b] = (Jt @ Jt.T / bodies.mass[b], Jr @ lin.Iw[b] @ Jr.T)
+            rigid[b] = _rigid_products(bodies, lin, b, Jt, Jr)
         Tt, Tr = rigid[b]
         p = int(where[sel[0]])
         loc = local[sel]
@@ -341,7 +349,7 @@ def apply_impulse(bodies: BodySet, state: State, lin: Linearization, lam: np.nda
     out.velocity += F / bodies.mass[:, None]
     out.angular_momentum += tau
     out.modal[1] += g
-    return out
+    return bodies.pin_frames(out, state)
 
 
 def response_times(bodies: BodySet, lin: Linearization, lam: np.ndarray, c_t: float, c_r: float,
@@ -352,5 +360,6 @@ def response_times(bodies: BodySet, lin: Linearization, lam: np.ndarray, c_t: fl
         l = lam[sel]
         gm = c_m[bodies.modes_of(b)] if isinstance(c_m, np.ndarray) else c_m
         F, tau, g = l @ Jt, l @ Jr, l @ Jm
-        out[sel] += Jt @ (c_t / bodies.mass[b] * F) + Jr @ (c_r * lin.Iw[b] @ tau) + Jm @ (gm * g)
+        ct = c_t * bodies.inv_mass[b] if bodies.bodies[b].anchored else c_t / bodies.mass[b]
+        out[sel] += Jt @ (ct * F) + Jr @ (c_r * lin.Iw[b] @ tau) + Jm @ (gm * g)
     return out

@@ -1,10 +1,17 @@
-"""Hybrid free bodies (paper 3.4.2, DESIGN.md section 6): a rigid frame plus the model's elastic modes.
+"""Bodies of a scene (paper 3.4.2, DESIGN.md section 6): free or anchored, each a frame plus the
+model's elastic modes.
 
-A :class:`Body` is frozen: everything the runtime needs from one :class:`~modaldef.model.ModalModel`
-(mass, inertia, principal axes, the modal basis at the render vertices and at extra points such as
-joint anchors). The body frame has its origin at the centre of mass and the axes of the model's
-rest frame; a body-frame point is p_l = X + B z (X rest position relative to the centre of mass,
-B (3, n_modes) the basis rows at that point) and its world position is p_w = t + R p_l.
+A :class:`Body` is everything the runtime needs from one :class:`~modaldef.model.ModalModel` (mass,
+inertia, principal axes, the modal basis at the render vertices and at extra points such as joint
+anchors and constrained points). The body frame has its origin at the centre of mass and the axes
+of the model's rest frame; a body-frame point is p_l = X + B z (X rest position relative to the
+centre of mass, B (3, n_modes) the basis rows at that point) and its world position is p_w = t + R p_l.
+
+- A *free* body's frame moves (rigid translation and rotation, paper 3.4.2).
+- An *anchored* body (a model precomputed with fixed nodes) has a frame that never moves: its
+  placement.  Its inverse mass and inverse inertia are zero, so every constraint, contact and
+  joint acts on its modes only, through the same rows and the same step as a free body's; uniform
+  gravity deforms it (its modes are not M-orthogonal to translation, `gravity_basis`).
 """
 from __future__ import annotations
 
@@ -39,14 +46,19 @@ class InertialLoads:
 
 @dataclass(frozen=True)
 class Body:
-    """One free body, read-only.
+    """One body, free or anchored (read-only, except that material points are added to
+    point_rest / point_basis when a constraint first attaches to them: see :meth:`add_points`).
 
     mass [kg]; inertia (3, 3) body frame about the centre of mass [kg m^2] and its inverse;
     principal_axes (3, 3) (columns) and principal_moments (3,); com (3,) the model-frame centre of
     mass; point_rest (n_points, 3) rest positions relative to the centre of mass, the first
     n_render of them the render vertices, then extra points; point_basis (n_points, 3, n_modes)
     float64; faces (n_faces, 3) render triangles; eigenvalues, gamma (n_modes,); size [m] the rest
-    bounding-box diagonal; friction: Coulomb coefficient for body-body contact.
+    bounding-box diagonal; friction: Coulomb coefficient for body-body contact; anchored: fixed
+    frame (see the module docstring); gravity_basis (n_modes, 3): the body-frame modal force of a
+    unit uniform acceleration along each axis (W^T M t_c; zeros for a free body, whose elastic
+    modes are M-orthogonal to translation); movable (n_render,) bool: render vertices that move
+    with the modes (False at fixed nodes of an anchored body: they never collide).
     """
 
     name: str
@@ -67,6 +79,10 @@ class Body:
     friction: float = 0.5
     inertial: InertialLoads | None = None
     meta: dict = field(default_factory=dict)
+    anchored: bool = False
+    gravity_basis: np.ndarray | None = None
+    movable: np.ndarray | None = None
+    _point_keys: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def n_modes(self) -> int:
@@ -90,20 +106,36 @@ class Body:
         """Deformed body-frame positions (n, 3) of `points` for modal coordinates z (n_modes,)."""
         return self.point_rest[points] + self.point_basis[points] @ z
 
+    def add_points(self, key, rest: np.ndarray, basis: np.ndarray) -> np.ndarray:
+        """Indices (k,) of material points with body-frame rest positions `rest` (k, 3) (relative
+        to the centre of mass) and modal basis `basis` (k, 3, n_modes), appended after the existing
+        points the first time `key` is seen (the same key gives the same indices).  The arrays
+        grow, existing indices stay valid; render vertices stay first."""
+        got = self._point_keys.get(key)
+        if got is None:
+            n0 = self.n_points
+            # the one mutation of a Body: constraints attach to points chosen at run time
+            object.__setattr__(self, "point_rest", np.ascontiguousarray(np.concatenate([self.point_rest, rest])))
+            object.__setattr__(self, "point_basis", np.ascontiguousarray(np.concatenate([self.point_basis, basis])))
+            got = np.arange(n0, n0 + len(rest), dtype=np.int64)
+            got.setflags(write=False)
+            self._point_keys[key] = got
+        return got
+
 
 def make_body(model: ModalModel, *, name: str = "", damping=None, friction: float = 0.5,
               extra_points: np.ndarray | None = None, inertial_loads: bool = False) -> Body:
-    """A :class:`Body` from a free modal model.
+    """A :class:`Body` from a modal model: free when the model has no fixed nodes, anchored when
+    it has some.
 
     damping: Rayleigh (alpha_K, alpha_M), default the model's; extra_points (n_extra, 3) body-frame
     points (relative to the centre of mass) that constraints attach to, embedded in the model's
     tets (extrapolated just outside them); inertial_loads: precompute the centrifugal and Coriolis
-    projections.
+    projections (free bodies only: an anchored frame does not turn).
     """
-    if not model.is_free:
-        raise OptionError(f"body '{name}': the model has {len(model.fixed_nodes)} fixed nodes; free "
-                          "bodies need a model precomputed without --fix-box/--fix-nodes")
     from ..runtime.oscillators import rayleigh_gamma
+
+    anchored = not model.is_free
 
     damp = model.damping if damping is None else np.asarray(damping, float)
     lam = np.maximum(np.asarray(model.eigenvalues, float), 0.0)
@@ -127,14 +159,23 @@ def make_body(model: ModalModel, *, name: str = "", damping=None, friction: floa
         eb = np.einsum("pa,paik->pik", bary, W[model.tets[tet]])
         rest = np.concatenate([rest, extra])
         basis = np.concatenate([basis, eb])
-    inertial = _inertial_loads(model, com) if inertial_loads and k else None
+    inertial = _inertial_loads(model, com) if inertial_loads and k and not anchored else None
     lo, hi = model.render_vertices.min(axis=0), model.render_vertices.max(axis=0)
+    if anchored:
+        from ..runtime.forces import gravity_basis
+
+        gb = np.asarray(gravity_basis(model), float).reshape(k, 3)
+        movable = np.abs(basis[:model.n_render_vertices]).reshape(model.n_render_vertices, -1).max(axis=1) > 0
+    else:
+        gb = np.zeros((k, 3))
+        movable = np.ones(model.n_render_vertices, bool)
     return Body(name=name, model=model, mass=float(model.mass), inertia=inertia,
                 inertia_inv=np.linalg.inv(inertia), principal_axes=axes, principal_moments=moments,
                 com=com, point_rest=np.ascontiguousarray(rest), point_basis=np.ascontiguousarray(basis),
                 n_render=model.n_render_vertices, faces=np.asarray(model.render_faces, np.int64),
                 eigenvalues=lam, gamma=np.asarray(gamma, float), size=float(np.linalg.norm(hi - lo)),
-                friction=float(friction), inertial=inertial)
+                friction=float(friction), inertial=inertial, anchored=anchored, gravity_basis=gb,
+                movable=movable)
 
 
 def _inertial_loads(model: ModalModel, com: np.ndarray) -> InertialLoads:

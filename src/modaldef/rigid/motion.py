@@ -143,7 +143,7 @@ def advance(bodies: BodySet, transitions: Transitions, state: State, h: float,
             new += tr.hold * modal_force
     else:
         new = modal.copy()
-    return State(state.time + h, pos, q, vel, L_new, new)
+    return bodies.pin_frames(State(state.time + h, pos, q, vel, L_new, new), state)
 
 
 def nudge(bodies: BodySet, transitions: Transitions, state: State, h: float, force: np.ndarray,
@@ -163,7 +163,7 @@ def nudge(bodies: BodySet, transitions: Transitions, state: State, h: float, for
         out.orientation = quat.normalize(quat.multiply(quat.from_rotation_vector(rot), state.orientation))
     if out.modal.shape[1]:
         out.modal += transitions(h).hold * modal_force
-    return out
+    return bodies.pin_frames(out, state)
 
 
 def inertial_modal_force(bodies: BodySet, state: State) -> np.ndarray:

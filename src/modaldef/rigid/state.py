@@ -30,11 +30,14 @@ class State:
 
 @dataclass(frozen=True)
 class BodySet:
-    """The bodies of a scene, read-only, with their parameters stacked for vectorized stepping."""
+    """The bodies of a scene, read-only, with their parameters stacked for vectorized stepping.
+
+    An anchored body has inv_mass 0 and inertia_inv 0: its frame takes no part in any response,
+    so contacts, joints and constraints act on its modes only (see rigid.body)."""
 
     bodies: tuple[Body, ...]
     mass: np.ndarray              # (n_bodies,)
-    inertia_inv: np.ndarray       # (n_bodies, 3, 3) body frame
+    inertia_inv: np.ndarray       # (n_bodies, 3, 3) body frame (zeros: anchored)
     principal_axes: np.ndarray    # (n_bodies, 3, 3)
     principal_moments: np.ndarray  # (n_bodies, 3)
     principal_quat: np.ndarray     # (n_bodies, 4) principal frame -> body frame
@@ -42,6 +45,20 @@ class BodySet:
     mode_offsets: np.ndarray      # (n_bodies + 1,)
     eigenvalues: np.ndarray       # (n_modes_total,)
     gamma: np.ndarray             # (n_modes_total,)
+    inv_mass: np.ndarray = None   # (n_bodies,) 1 / mass, 0 for anchored bodies
+    anchored: np.ndarray = None   # (n_bodies,) bool
+    any_anchored: bool = False
+
+    def pin_frames(self, new: State, old: State) -> State:
+        """`new` with the anchored bodies' frames put back exactly where `old` has them (their
+        frames never move; the quaternion products of a step would leave round-off in them)."""
+        if self.any_anchored:
+            a = self.anchored
+            new.position[a] = old.position[a]
+            new.orientation[a] = old.orientation[a]
+            new.velocity[a] = 0.0
+            new.angular_momentum[a] = 0.0
+        return new
 
     @property
     def n_bodies(self) -> int:
@@ -74,6 +91,8 @@ class BodySet:
             np.array(orientation, float).reshape(B, 4))
         vel = np.zeros((B, 3)) if velocity is None else np.array(velocity, float).reshape(B, 3)
         w = np.zeros((B, 3)) if angular_velocity is None else np.array(angular_velocity, float).reshape(B, 3)
+        if self.any_anchored and (np.any(vel[self.anchored]) or np.any(w[self.anchored])):
+            raise ValueError("anchored bodies cannot be given a velocity or an angular velocity")
         R = quat.to_matrix(q)
         # L = R I R^T w
         inertia = np.stack([b.inertia for b in self.bodies]) if B else np.zeros((0, 3, 3))
@@ -87,12 +106,17 @@ def make_body_set(bodies) -> BodySet:
     offs = np.concatenate([[0], np.cumsum([b.n_modes for b in bodies])]).astype(np.int64)
     pq = np.array([quat.from_matrix(b.principal_axes) for b in bodies]).reshape(-1, 4)
     cat = (lambda xs: np.concatenate(xs) if xs else np.zeros(0))
+    anchored = np.array([b.anchored for b in bodies], bool)
+    mass = np.array([b.mass for b in bodies], float)
     return BodySet(bodies=bodies,
-                   mass=np.array([b.mass for b in bodies], float),
-                   inertia_inv=np.array([b.inertia_inv for b in bodies]).reshape(-1, 3, 3),
+                   mass=mass,
+                   inertia_inv=np.array([np.zeros((3, 3)) if b.anchored else b.inertia_inv
+                                         for b in bodies]).reshape(-1, 3, 3),
                    principal_axes=np.array([b.principal_axes for b in bodies]).reshape(-1, 3, 3),
                    principal_moments=np.array([b.principal_moments for b in bodies]).reshape(-1, 3),
                    principal_quat=pq, principal_quat_conj=pq * np.array([1.0, -1, -1, -1]),
                    mode_offsets=offs,
                    eigenvalues=cat([b.eigenvalues for b in bodies]),
-                   gamma=cat([b.gamma for b in bodies]))
+                   gamma=cat([b.gamma for b in bodies]),
+                   inv_mass=np.where(anchored, 0.0, 1.0 / mass), anchored=anchored,
+                   any_anchored=bool(anchored.any()))

@@ -48,15 +48,26 @@ class HeldForce:
     points: where it acts; forces (k, 3) [N], changed with :meth:`set`; :meth:`release` removes it.
     """
 
+    torque = None       # a world torque held with it (scene bodies only) [N m]
+    body = 0            # the body it acts on (in a Scene)
+
     def __init__(self, sim, points: Points, forces: np.ndarray):
         self._sim = sim
         self.points = points
         self.forces = np.array(forces, dtype=float)
         self.active = True
 
-    def set(self, forces) -> None:
-        """Change the held force, (k, 3) [N] (or (3,) on every point)."""
-        self.forces = np.array(point_vectors(forces, len(self.points)), dtype=float)
+    def set(self, forces, torque=None) -> None:
+        """Change the held force, (k, 3) [N] (or (3,) on every point), and in a Scene the held
+        world torque (3,) [N m] (None: keep it)."""
+        self.forces = np.array(point_vectors(forces, len(self.forces)), dtype=float)
+        if torque is not None:
+            if not hasattr(self._sim, "bodies"):
+                raise OptionError("a held torque acts on a free body's frame: use it in a Scene")
+            t = np.asarray(torque, dtype=float)
+            if t.shape != (3,) or not np.all(np.isfinite(t)):
+                raise OptionError(f"torque must be a finite 3-vector [N m], got {torque!r}")
+            self.torque = t
         self._sim._loads_changed()
 
     def release(self) -> None:

@@ -1,9 +1,10 @@
-"""Scene: free bodies, grounds and joints from a TOML file or a dict, stepped from Python.
+"""Scene: the one world.  Free and anchored bodies, grounds, joints, loads and manipulation
+constraints, from a TOML file, a dict or in-memory models, stepped by one step function
+(:func:`modaldef.scene.step.step`).
 
 >>> scene = Scene.from_toml("examples/01_drop/scene.toml")      # doctest: +SKIP
->>> for _ in range(100):
-...     scene.step()
->>> scene.positions.shape                                        # doctest: +SKIP
+>>> scene.step(100)                                              # doctest: +SKIP
+>>> scene.body_positions.shape                                   # doctest: +SKIP
 (1, 3)
 """
 from __future__ import annotations
@@ -16,10 +17,15 @@ from ..collision.detect import Ground, collision_model, detect, geometry
 from ..contact.rows import Rows
 from ..errors import OptionError
 from ..rigid import quaternion as quat
+from ..contact.rows import apply_impulse, linearize, responses, row_velocities
 from ..rigid.body import make_body
-from ..rigid.motion import Transitions, kinetic_energy, modal_energy
+from ..rigid.motion import Transitions, advance, kinetic_energy, modal_energy
 from ..rigid.state import make_body_set
-from .step import World, step
+from ..runtime.constraints import Constraint
+from ..runtime.forces import HeldForce, point_vectors
+from ..runtime.points import Points, as_points
+from .step import World, external_forces, step
+from .targets import PointSet, PositionTargets
 from .toml import check_scene, read_scene
 
 _MODEL_CACHE: dict = {}
@@ -38,7 +44,10 @@ def _blas_controller():
 def _model_for(b: dict):
     """The body's modal model (precomputed once per distinct source and options in this process)."""
     import modaldef
+    from ..model import ModalModel
 
+    if isinstance(b["model"], ModalModel):
+        return b["model"]
     if b["model"] is not None:
         key = ("model", b["model"], os.path.getmtime(b["model"]))
         if key not in _MODEL_CACHE:
@@ -50,6 +59,8 @@ def _model_for(b: dict):
                 tet_size=b["tet_size"])
     if b["damping"] is not None:
         opts["damping"] = tuple(b["damping"])
+    if b.get("fix_box"):
+        opts["fix_box"] = tuple(tuple(x) for x in b["fix_box"])
     key = ("src", src, os.path.getmtime(src) if b["mesh"] else 0, tuple(sorted(opts.items())))
     if key not in _MODEL_CACHE:
         _MODEL_CACHE[key] = modaldef.precompute(src, **opts)
@@ -57,7 +68,18 @@ def _model_for(b: dict):
 
 
 class Scene:
-    """A running free-body scene: `step()` advances dt; the properties give the state as arrays."""
+    """The one world: free and anchored bodies, grounds, joints, loads and manipulation
+    constraints, stepped by :func:`modaldef.scene.step.step`.
+
+    Build it with :meth:`from_toml`, :meth:`from_dict` (the TOML layout; a body's ``model`` may be
+    a :class:`~modaldef.model.ModalModel` as well as a file) or :meth:`from_models`.  A body is
+    *free* (a rigid frame plus its elastic modes) when its model has no fixed nodes and *anchored*
+    (its modes in world space, placed once) when it has some (``fix_box``, or a ``model``
+    precomputed with fixed nodes).  Bodies are numbered from 0 in the order given; every method
+    that concerns one body takes its index first.  Points are :class:`~modaldef.runtime.Points`
+    (nodes, render vertices, surface points, embedded points; plain integers mean node ids), or a
+    world point turned into the nearest surface point by :meth:`surface_point`.
+    """
 
     def __init__(self, spec: dict):
         self.spec = spec
@@ -68,22 +90,31 @@ class Scene:
                 models.append(_model_for(b))
             except OptionError as exc:
                 raise OptionError(f"{b['_where']}: {exc}") from None
+        # Placement.  The frame origin is the centre of mass: a free body's `position` is its centre
+        # of mass, an anchored body's is where its mesh origin goes.
+        centres, quats = [], []
+        for b, m in zip(spec["body"], models):
+            q = quat.normalize(np.array(b["orientation"], float))
+            p = np.array(b["position"], float)
+            if not m.is_free:
+                if any(b["velocity"]) or any(b["angular_velocity"]):
+                    raise OptionError(f"{b['_where']}: the body is anchored (its model has fixed nodes), so "
+                                      "it cannot have a 'velocity' or 'angular_velocity'; remove them")
+                p = p + quat.to_matrix(q) @ np.asarray(m.center_of_mass, float)
+            centres.append(p)
+            quats.append(q)
         # joint anchors become extra points of each body (body frame, relative to the centre of mass)
         extra = [[] for _ in models]
         joint_refs = []
         for j in spec["joint"]:
             refs = []
             for bi in j["bodies"]:
-                bb = spec["body"][bi]
-                q = quat.normalize(np.array(bb["orientation"]))
-                local = quat.to_matrix(q).T @ (np.array(j["point"]) - np.array(bb["position"]))
+                local = quat.to_matrix(quats[bi]).T @ (np.array(j["point"]) - centres[bi])
                 refs.append((bi, models[bi].n_render_vertices + len(extra[bi])))
                 extra[bi].append(local)
             joint_refs.append(refs)
         bodies = []
         for i, (b, m) in enumerate(zip(spec["body"], models)):
-            if not m.is_free:
-                raise OptionError(f"{b['_where']}: the model has fixed nodes; scene bodies must be free")
             if b["modes"] == 0:
                 m = _without_modes(m)
             bodies.append(make_body(m, name=b["name"], damping=b["damping"], friction=b["friction"],
@@ -109,19 +140,22 @@ class Scene:
                            penalty_stiffness=spec["penalty_stiffness"], penalty_damping=pd,
                            inertial_loads=spec["inertial_loads"], solver=spec["solver"],
                            max_substeps=spec["max_substeps"], transitions=Transitions(self.bodies))
-        B = self.bodies.n_bodies
         self.state = self.bodies.state(
-            position=[b["position"] for b in spec["body"]], orientation=[b["orientation"] for b in spec["body"]],
-            velocity=[b["velocity"] for b in spec["body"]],
+            position=centres, orientation=[b["orientation"] for b in spec["body"]], velocity=[b["velocity"] for b in spec["body"]],
             angular_velocity=[b["angular_velocity"] for b in spec["body"]])
         self._geom = geometry(self.bodies, self.collision, self.state)
         self._raw = detect(self.bodies, self.collision, self._geom, margin)
         self._check_start(tol, where)
         self.info = None
         self.n_steps = 0
-        self._loads = None
-        self._held: dict = {}   # hold_force() loads by key: (body, force, torque, modal load)
-        assert B == len(spec["body"])
+        self._held: list[HeldForce] = []      # hold_force() handles
+        self._once = None                     # apply_force() loads of the next step: (F, tau, g)
+        self._constraints: list[Constraint] = []
+        self._point_sets: dict = {}
+        self._scripted = []                   # (constraint, path (n, 4) or None, release time or None)
+        for kind in ("pin", "drag"):
+            for c in spec.get(kind, []):
+                self._script(kind, c)
 
     # ---- construction ------------------------------------------------------------------
     @classmethod
@@ -131,8 +165,29 @@ class Scene:
 
     @classmethod
     def from_dict(cls, data: dict, base_dir=".") -> "Scene":
-        """Build a scene from a dict with the TOML layout."""
+        """Build a scene from a dict with the TOML layout (a body's ``model`` may be a ModalModel)."""
         return cls(check_scene(data, base_dir=base_dir))
+
+    @classmethod
+    def from_models(cls, models, dt: float = 1e-3, **options) -> "Scene":
+        """A scene of in-memory models, one body each (anchored where the model has fixed nodes),
+        at rest at their mesh placement unless options say otherwise: ``body=[{...}, ...]``
+        per-body keys (position, velocity, ...) in the order of `models`, and any top-level key
+        (gravity, ground, joint, pin, ...)."""
+        from ..model import ModalModel
+
+        models = [models] if isinstance(models, ModalModel) else list(models)
+        per_body = options.pop("body", [{} for _ in models])
+        if len(per_body) != len(models):
+            raise OptionError(f"body= has {len(per_body)} entries for {len(models)} models")
+        bodies = []
+        for m, extra in zip(models, per_body):
+            b = {"model": m}
+            if m.is_free and "position" not in extra:
+                b["position"] = [float(v) for v in m.center_of_mass]
+            b.update(extra)
+            bodies.append(b)
+        return cls.from_dict({"dt": dt, **options, "body": bodies})
 
     def _check_start(self, tol, where):
         raw = self._raw
@@ -150,6 +205,52 @@ class Scene:
         raise OptionError(f"{self.spec['body'][a]['_where']} and body[{b}] start inside each other "
                           f"(by {-c.gap[i]:.4g} m); move them apart")
 
+    def _script(self, kind: str, c: dict) -> None:
+        """A [[pin]] / [[drag]] table: the constraint, made now at the body's nearest surface point."""
+        b = c["body"]
+        pts = self.surface_point(b, c["point"])
+        if kind == "pin":
+            h = self.pin(b, pts)
+            path = None
+        else:
+            path = np.asarray(c["path"], float)
+            h = self.drag(b, pts, _on_path(path, 0.0))
+        self._scripted.append((h, path, c.get("release")))
+
+    # ---- parameters --------------------------------------------------------------------
+    @property
+    def time(self) -> float:
+        """Simulated time [s]."""
+        return float(self.state.time)
+
+    @property
+    def dt(self) -> float:
+        """Step length [s]; settable."""
+        return float(self.world.dt)
+
+    @dt.setter
+    def dt(self, value) -> None:
+        import dataclasses
+
+        from ..runtime.simulation import _check_dt
+
+        self.world = dataclasses.replace(self.world, dt=_check_dt(value))
+
+    @property
+    def gravity(self) -> np.ndarray:
+        """(3,) the gravity acceleration in use [m/s^2]."""
+        return np.array(self.world.gravity, float)
+
+    def set_gravity(self, acceleration=(0.0, 0.0, -9.81)) -> None:
+        """Uniform gravity (3,) [m/s^2] from the next step on (None removes it).  It moves a free
+        body's frame (its elastic modes are M-orthogonal to it) and deforms an anchored body."""
+        import dataclasses
+
+        g = np.zeros(3) if acceleration is None else np.asarray(acceleration, dtype=float)
+        if g.shape != (3,) or not np.all(np.isfinite(g)):
+            raise OptionError(f"gravity must be a finite 3-vector [m/s^2], got {acceleration!r}")
+        self.world = dataclasses.replace(self.world, gravity=g)
+
     # ---- stepping ----------------------------------------------------------------------
     def _blas(self):
         """The BLAS thread limit of the scene's steps (`blas_threads`, 0: leave the pools alone): a
@@ -163,96 +264,520 @@ class Scene:
 
     def step(self, n: int = 1):
         """Advance n steps of dt; returns the last StepInfo."""
+        if int(n) != n or n < 0:
+            raise OptionError(f"step(n) needs an integer n >= 0, got {n!r}")
         with self._blas():
-            self._advance(n)
+            self._advance(int(n))
+        return self.info
+
+    def step_with(self, n: int, before=None):
+        """Advance n steps of dt like step(n), calling before(self, k) ahead of step k = 0 .. n-1 (to
+        update held forces between steps) with the BLAS pools limited once for all n; returns the
+        last StepInfo."""
+        with self._blas():
+            for k in range(int(n)):
+                if before is not None:
+                    before(self, k)
+                self._advance(1)
         return self.info
 
     def _advance(self, n: int):
         for _ in range(n):
-            self.state, self._geom, self._raw, self.info = step(self.world, self.state, self._geom,
-                                                                self._raw, self._loads)
+            t1 = self.state.time + self.world.dt
+            self._follow_scripts(t1)
+            loads = self._loads()
+            acc = [c for c in self._constraints if c.kind == "acceleration"]
+            if acc:
+                loads = self._acceleration_forces(acc, loads)
+            pos = [c for c in self._constraints if c.kind == "position"]
+            targets = PositionTargets(pos, self.state.time, t1) if pos else None
+            self.state, self._geom, self._raw, self.info = step(self.world, self.state, self._geom, self._raw,
+                                                                loads, targets)
+            if targets is not None:
+                for c, sl in targets.slices():
+                    c._impulse = self.info.constraint_impulses[sl].reshape(-1, 3)
+                    c._start = c._target.copy()
+            vel = [c for c in self._constraints if c.kind == "velocity"]
+            if vel:
+                self._velocity_impulses(vel)
+            self._once = None
             self.n_steps += 1
 
-    def apply_force(self, body: int, force, point=None):
-        """Hold a world force [N] at a world point (default the centre of mass) on `body` from now on,
-        replacing the force this method held on that body before (zeros remove it); it drives the
-        rigid part and the modes (paper eq. 21).  hold_force() keeps several named loads."""
-        self.hold_force(("apply_force", int(body)), body, force, point)
+    def _follow_scripts(self, t1: float) -> None:
+        for h, path, release in self._scripted:
+            if not h.active:
+                continue
+            if release is not None and t1 > release + 1e-12 * max(1.0, release):
+                h.release()
+            elif path is not None:
+                h.move(_on_path(path, t1))
+
+    # ---- points ------------------------------------------------------------------------
+    def _body(self, body) -> int:
+        try:
+            b = int(body)
+        except (TypeError, ValueError):
+            b = None
+        if b is None or b != body or not 0 <= b < self.n_bodies:
+            raise OptionError(f"body {body!r} is not in the scene: it has {self.n_bodies} bodies, "
+                              f"numbered 0 to {self.n_bodies - 1}")
+        return b
+
+    def surface_point(self, body: int, point) -> Points:
+        """The material point of body `body`'s render surface nearest to the world point (3,) now
+        (a Points.surface of one point: it follows the body however it moves and deforms)."""
+        from ..viewer.picking import nearest_surface_point
+
+        b = self._body(body)
+        p = np.asarray(point, float)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise OptionError(f"a world point must be 3 finite numbers [m], got {point!r}")
+        sp, _ = nearest_surface_point(p, self._geom.verts[b], self.bodies.bodies[b].faces)
+        return Points.surface([sp.face], sp.bary[None])
+
+    def _point_set(self, body: int, points) -> PointSet:
+        """Points of body `body` as weighted body points (made once per body and points)."""
+        b = self._body(body)
+        p = as_points(points)
+        key = (b, p.key)
+        got = self._point_sets.get(key)
+        if got is None:
+            body_ = self.bodies.bodies[b]
+            model = body_.model
+            p.check(model)
+            k = len(p)
+            if k == 0:
+                raise OptionError("no points given")
+            if p.kind == "vertices":
+                pts, w = np.repeat(p.ids[:, None], 3, axis=1), np.tile([1.0, 0.0, 0.0], (k, 1))
+            elif p.kind == "surface":
+                pts, w = np.asarray(body_.faces)[p.ids], np.asarray(p.bary, float)
+            else:
+                # nodes and embedded points become points of the body's own table
+                rest = p.rest_positions(model) - body_.com
+                basis = p.modal_rows(model).reshape(k, 3, body_.n_modes)
+                ids = body_.add_points(p.key, rest, basis)
+                pts, w = np.repeat(ids[:, None], 3, axis=1), np.tile([1.0, 0.0, 0.0], (k, 1))
+            got = self._point_sets[key] = PointSet(b, p, pts, w)
+        return got
+
+    def _local(self, ps: PointSet):
+        """(X (k, 3) rest, B (k, 3, n_modes_b) basis) of a point set, body frame."""
+        body = self.bodies.bodies[ps.body]
+        X = np.einsum("kj,kjc->kc", ps.w, body.point_rest[ps.pts])
+        B = np.einsum("kj,kjcm->kcm", ps.w, body.point_basis[ps.pts])
+        return X, B
+
+    def _world_points(self, ps: PointSet, state=None) -> np.ndarray:
+        st = self.state if state is None else state
+        b = ps.body
+        X, B = self._local(ps)
+        R = quat.to_matrix(st.orientation[b])
+        return (X + B @ st.modal[0, self.bodies.modes_of(b)]) @ R.T + st.position[b]
+
+    def _world_point_velocities(self, ps: PointSet, state=None) -> np.ndarray:
+        st = self.state if state is None else state
+        b = ps.body
+        X, B = self._local(ps)
+        s = self.bodies.modes_of(b)
+        R = quat.to_matrix(st.orientation[b])
+        w = self.bodies.angular_velocity(st, quat.to_matrix(st.orientation))[b]
+        r = (X + B @ st.modal[0, s]) @ R.T
+        return st.velocity[b] + np.cross(w, r) + (B @ st.modal[1, s]) @ R.T
+
+    def point_positions(self, body: int, points) -> np.ndarray:
+        """(k, 3) world positions of points of body `body` [m]."""
+        return self._world_points(self._point_set(body, points))
+
+    def point_velocities(self, body: int, points) -> np.ndarray:
+        """(k, 3) world velocities of points of body `body` [m/s]."""
+        return self._world_point_velocities(self._point_set(body, points))
+
+    # ---- loads -------------------------------------------------------------------------
+    def _generalized(self, b: int, ps: PointSet | None, vectors: np.ndarray, torque=None, state=None):
+        """(F (3,), tau (3,), g (n_modes_b,)) of world forces (k, 3) at points ps of body b (None:
+        one force at the centre of mass), plus a world torque; the frame's part is zero when anchored."""
+        st = self.state if state is None else state
+        body = self.bodies.bodies[b]
+        F = vectors.sum(axis=0)
+        tau = np.zeros(3) if torque is None else np.asarray(torque, float).copy()
+        g = np.zeros(body.n_modes)
+        if ps is not None:
+            X, B = self._local(ps)
+            R = quat.to_matrix(st.orientation[b])
+            r = (X + B @ st.modal[0, self.bodies.modes_of(b)]) @ R.T
+            tau += np.cross(r, vectors).sum(axis=0)
+            g = np.einsum("kcm,kc->m", B, vectors @ R)
+        if body.anchored:
+            F, tau = np.zeros(3), np.zeros(3)
+        return F, tau, g
+
+    def _vectors(self, body, points, values, what):
+        b = self._body(body)
+        if points is None:
+            if self.bodies.bodies[b].anchored:
+                raise OptionError(f"body {b} is anchored: give the points the {what} act at")
+            return b, None, point_vectors(values, 1, what)
+        ps = self._point_set(b, points)
+        return b, ps, point_vectors(values, len(ps), what)
+
+    def _add_load(self, b, gen, once=True):
+        B = self.n_bodies
+        F, tau, g = self._once if self._once is not None else (np.zeros((B, 3)), np.zeros((B, 3)),
+                                                                 np.zeros(self.state.modal.shape[1]))
+        F[b] += gen[0]
+        tau[b] += gen[1]
+        g[self.bodies.modes_of(b)] += gen[2]
+        self._once = (F, tau, g)
+
+    def apply_force(self, body: int, points, forces) -> None:
+        """Forces (k, 3) [N] (or (3,) on every point) at points of `body`, held over the next step
+        only (points None: one force at a free body's centre of mass)."""
+        b, ps, f = self._vectors(body, points, forces, "forces")
+        self._add_load(b, self._generalized(b, ps, f))
+
+    def apply_impulse(self, body: int, points, impulses) -> None:
+        """Impulses (k, 3) [N s] at points of `body` (None: a free body's centre of mass), at the
+        start of the next step: the body's momentum changes by their sum at once."""
+        b, ps, j = self._vectors(body, points, impulses, "impulses")
+        F, tau, g = self._generalized(b, ps, j)
+        st = self.state.copy()
+        if not self.bodies.bodies[b].anchored:
+            st.velocity[b] += F / self.bodies.mass[b]
+            st.angular_momentum[b] += tau
+        st.modal[1, self.bodies.modes_of(b)] += g
+        self.state = st
+
+    def hold_force(self, body: int, points, forces, torque=None) -> HeldForce:
+        """Hold forces (k, 3) [N] at points of `body` (None: a free body's centre of mass), plus an
+        optional world torque (3,) [N m], on every step until the handle is released; each force
+        keeps its world direction and acts at its material point wherever the body has moved.
+        handle.set(forces, torque=None) changes it."""
+        b, ps, f = self._vectors(body, points, forces, "forces")
+        h = HeldForce(self, ps.points if ps is not None else None, f)
+        h.body, h._set, h.torque = b, ps, None if torque is None else np.asarray(torque, float).reshape(3)
+        self._held.append(h)
+        return h
+
+    @property
+    def held_forces(self) -> tuple:
+        """The active hold_force() handles."""
+        return tuple(self._held)
+
+    def _loads_changed(self) -> None:
+        """(HeldForce.set: held loads are taken at the current state at every step, nothing to redo.)"""
+
+    def _release_load(self, h: HeldForce) -> None:
+        self._held = [o for o in self._held if o is not h]
+
+    def _loads(self):
+        """(F, tau, g) user loads of the next step (held + one-step), or None."""
+        if not self._held and self._once is None:
+            return None
+        B = self.n_bodies
+        if self._once is not None:
+            F, tau, g = (a.copy() for a in self._once)
+        else:
+            F, tau, g = np.zeros((B, 3)), np.zeros((B, 3)), np.zeros(self.state.modal.shape[1])
+        for h in self._held:
+            f, t_, gg = self._generalized(h.body, h._set, h.forces.reshape(-1, 3), h.torque)
+            F[h.body] += f
+            tau[h.body] += t_
+            g[self.bodies.modes_of(h.body)] += gg
+        return F, tau, g
+
+    # ---- manipulation constraints -------------------------------------------------------
+    def pin(self, body: int, points, force_points=None) -> Constraint:
+        """Hold points of `body` where they are now (a position constraint)."""
+        ps = self._point_set(body, points)
+        return self._add_constraint("position", ps, force_points, self._world_points(ps))
+
+    def drag(self, body: int, points, targets, force_points=None) -> Constraint:
+        """Move points of `body` to world positions targets (k, 3) [m] at the end of each step (the
+        target moves linearly from its last value over the step); move it with ``handle.move``."""
+        ps = self._point_set(body, points)
+        return self._add_constraint("position", ps, force_points, point_vectors(targets, len(ps), "targets"))
+
+    def constrain_velocity(self, body: int, points, velocities, force_points=None) -> Constraint:
+        """Make the points' world velocities (k, 3) [m/s] equal the targets at the end of each step
+        (an impulse at the end of the step)."""
+        ps = self._point_set(body, points)
+        return self._add_constraint("velocity", ps, force_points, point_vectors(velocities, len(ps), "velocities"))
+
+    def constrain_acceleration(self, body: int, points, accelerations, force_points=None) -> Constraint:
+        """Make the points' world accelerations (k, 3) [m/s^2] equal the targets at the end of each
+        step, by a force held over it (with that step's other held loads; see scene.targets)."""
+        ps = self._point_set(body, points)
+        return self._add_constraint("acceleration", ps, force_points,
+                                    point_vectors(accelerations, len(ps), "accelerations"))
+
+    @property
+    def constraints(self) -> tuple:
+        """The active constraints."""
+        return tuple(self._constraints)
+
+    def release_all(self) -> None:
+        """Release every constraint."""
+        for c in list(self._constraints):
+            c.release()
+
+    def _add_constraint(self, kind: str, ps: PointSet, force_points, target) -> Constraint:
+        if force_points is not None and as_points(force_points).key != ps.points.key:
+            raise OptionError("in a scene the constraint forces act at the constrained points themselves "
+                              "(force_points is for Simulation)")
+        c = Constraint(self, kind, ps.points, ps.points, target)
+        c.body, c._set = ps.body, ps
+        c._start = self._world_points(ps) if kind == "position" else None
+        c._impulse = np.zeros((len(ps), 3))
+        self._constraints.append(c)
+        return c
+
+    def _move_constraint(self, c: Constraint, target) -> None:
+        if not c.active:
+            raise OptionError("this constraint was released; create a new one")
+        c._target = np.array(point_vectors(target, len(c.points), "targets"), dtype=float)
+
+    def _release_constraint(self, c: Constraint) -> None:
+        c.active = False
+        self._constraints = [o for o in self._constraints if o is not c]
+
+    def _constraint_force(self, c: Constraint) -> np.ndarray:
+        """(k, 3) [N] the constraint's force over the last step (its impulse / dt)."""
+        return c._impulse / self.world.dt
+
+    def _constraint_error(self, c: Constraint) -> float:
+        if not c.active:
+            return 0.0
+        if c.kind == "position":
+            now = self._world_points(c._set)
+        elif c.kind == "velocity":
+            now = self._world_point_velocities(c._set)
+        else:
+            now = self._point_accelerations(c._set, self.state, self._loads_for_acc)
+        return float(np.abs(now - c._target).max())
+
+    def _velocity_impulses(self, cons) -> None:
+        """End-of-step impulses that set the velocity constraints' points to their targets."""
+        rows = Rows.concatenate([c._set.rows() for c in cons])
+        target = np.concatenate([c._target.reshape(-1) for c in cons])
+        lin = linearize(self.bodies, self.state, rows)
+        K = responses(self.bodies, lin, [(1.0, 1.0, 1.0)])[0]
+        v = row_velocities(self.bodies, self.state, rows)
+        lam = np.linalg.lstsq(K, target - v, rcond=1e-12)[0]
+        self.state = apply_impulse(self.bodies, self.state, lin, lam)
+        r0 = 0
+        for c in cons:
+            n = 3 * len(c._set)
+            c._impulse = lam[r0:r0 + n].reshape(-1, 3)
+            r0 += n
+
+    def _point_accelerations(self, ps: PointSet, state, loads):
+        """(k, 3) world accelerations of points at `state` under held loads (F, tau, g) (all
+        bodies; with gravity): rigid (paper eq. 20) plus modal, z'' = g - gamma z' - lambda z."""
+        b = ps.body
+        body = self.bodies.bodies[b]
+        F, tau, g = external_forces(self.world, state, loads)
+        s = self.bodies.modes_of(b)
+        X, B = self._local(ps)
+        R = quat.to_matrix(state.orientation[b])
+        z, zd = state.modal[0, s], state.modal[1, s]
+        zdd = g[s] - body.gamma * zd - body.eigenvalues * z
+        r = (X + B @ z) @ R.T
+        vl = (B @ zd) @ R.T
+        al = (B @ zdd) @ R.T
+        if body.anchored:
+            return al
+        w = self.bodies.angular_velocity(state, quat.to_matrix(state.orientation))[b]
+        Iw = R @ self.bodies.inertia_inv[b] @ R.T
+        alpha = Iw @ (tau[b] - np.cross(w, state.angular_momentum[b]))
+        return (F[b] / self.bodies.mass[b] + np.cross(alpha, r) + np.cross(w, np.cross(w, r))
+                + 2.0 * np.cross(w, vl) + al)
+
+    def _acceleration_forces(self, cons, loads):
+        """The loads of the step plus the held forces that give the acceleration constraints'
+        points their target accelerations at the end of the step (Newton on the step's own
+        dynamics, contact left out)."""
+        B = self.n_bodies
+        base = loads if loads is not None else (np.zeros((B, 3)), np.zeros((B, 3)),
+                                                np.zeros(self.state.modal.shape[1]))
+        rows = Rows.concatenate([c._set.rows() for c in cons])
+        target = np.concatenate([c._target.reshape(-1) for c in cons])
+        h = self.world.dt
+        tr = self.world.transitions(h)
+        cacc = 1.0 - self.bodies.gamma * tr.hold[1] - self.bodies.eigenvalues * tr.hold[0]
+        lam = np.zeros(len(rows))
+
+        def total(lam_, state):
+            lin_ = linearize(self.bodies, state, rows)
+            from ..contact.rows import generalized
+
+            Fc, tc, gc = generalized(self.bodies, lin_, lam_, state.modal.shape[1])
+            return (base[0] + Fc, base[1] + tc, base[2] + gc)
+
+        def accel(lam_):
+            ld = total(lam_, self.state)
+            end = advance(self.bodies, self.world.transitions, self.state, h, *external_forces(self.world,
+                          self.state, ld), inertial=self.world.inertial_loads)
+            return np.concatenate([self._point_accelerations(c._set, end, ld).reshape(-1) for c in cons])
+
+        lin = linearize(self.bodies, self.state, rows)
+        K = responses(self.bodies, lin, [(1.0, 1.0, cacc)])[0]
+        for _ in range(3):
+            res = accel(lam) - target
+            if np.max(np.abs(res)) <= 1e-12 * max(1.0, float(np.abs(target).max())):
+                break
+            lam -= np.linalg.lstsq(K, res, rcond=1e-12)[0]
+        r0 = 0
+        for c in cons:
+            n = 3 * len(c._set)
+            c._impulse = h * lam[r0:r0 + n].reshape(-1, 3)
+            r0 += n
+        out = total(lam, self.state)
+        self._loads_for_acc = out
+        return out
+
+    _loads_for_acc = None
 
     # ---- state as arrays ---------------------------------------------------------------
-    @property
-    def time(self) -> float:
-        return float(self.state.time)
-
     @property
     def n_bodies(self) -> int:
         return self.bodies.n_bodies
 
     @property
+    def anchored(self) -> np.ndarray:
+        """(n_bodies,) bool: which bodies are anchored."""
+        return self.bodies.anchored.copy()
+
+    @property
     def masses(self) -> np.ndarray:
+        """(n_bodies,) [kg]."""
         return self.bodies.mass.copy()
 
     @property
     def inertias(self) -> np.ndarray:
-        """(n_bodies, 3, 3) body frame, about the centre of mass."""
+        """(n_bodies, 3, 3) body frame, about the centre of mass [kg m^2]."""
         return np.array([b.inertia for b in self.bodies.bodies])
 
     @property
-    def positions(self) -> np.ndarray:
+    def body_positions(self) -> np.ndarray:
+        """(n_bodies, 3) world centres of mass of the body frames [m] (fixed for anchored bodies)."""
         return self.state.position.copy()
 
     @property
-    def orientations(self) -> np.ndarray:
+    def body_orientations(self) -> np.ndarray:
+        """(n_bodies, 4) unit quaternions (w, x, y, z), body -> world."""
         return self.state.orientation.copy()
 
     @property
-    def velocities(self) -> np.ndarray:
+    def body_velocities(self) -> np.ndarray:
+        """(n_bodies, 3) world velocities of the frames' centres of mass [m/s]."""
         return self.state.velocity.copy()
 
     @property
-    def angular_velocities(self) -> np.ndarray:
+    def body_angular_velocities(self) -> np.ndarray:
+        """(n_bodies, 3) world angular velocities of the frames [rad/s]."""
         return self.bodies.angular_velocity(self.state)
 
     @property
-    def angular_momenta(self) -> np.ndarray:
+    def body_angular_momenta(self) -> np.ndarray:
+        """(n_bodies, 3) world angular momenta about the centres of mass [kg m^2/s]."""
         return self.state.angular_momentum.copy()
 
-    def vertices(self, b: int) -> np.ndarray:
-        """(n_render_b, 3) world positions of body b's deformed render surface."""
-        return self._geom.verts[b].copy()
+    def _nodes(self, b: int):
+        body = self.bodies.bodies[b]
+        m = body.model
+        k = body.n_modes
+        W = np.asarray(m.modes)[:, :k]
+        return np.asarray(m.rest_positions, float) - body.com, W, self.bodies.modes_of(b)
 
-    def faces(self, b: int) -> np.ndarray:
-        return self.bodies.bodies[b].faces
+    def positions(self, body: int = 0) -> np.ndarray:
+        """(n_nodes, 3) world positions of body `body`'s tet-mesh nodes [m]."""
+        b = self._body(body)
+        X, W, s = self._nodes(b)
+        R = quat.to_matrix(self.state.orientation[b])
+        return (X + (W @ self.state.modal[0, s]).reshape(-1, 3)) @ R.T + self.state.position[b]
 
-    def modal_coordinates(self, b: int) -> np.ndarray:
-        return self.state.modal[0, self.bodies.modes_of(b)].copy()
+    def velocities(self, body: int = 0) -> np.ndarray:
+        """(n_nodes, 3) world velocities of body `body`'s nodes [m/s]."""
+        b = self._body(body)
+        X, W, s = self._nodes(b)
+        R = quat.to_matrix(self.state.orientation[b])
+        w = self.body_angular_velocities[b]
+        r = (X + (W @ self.state.modal[0, s]).reshape(-1, 3)) @ R.T
+        return self.state.velocity[b] + np.cross(w, r) + (W @ self.state.modal[1, s]).reshape(-1, 3) @ R.T
+
+    def displacements(self, body: int = 0) -> np.ndarray:
+        """(n_nodes, 3) elastic node displacements W z of body `body` in world axes [m] (the
+        deformation; a free body's rigid motion is its frame's)."""
+        b = self._body(body)
+        _, W, s = self._nodes(b)
+        R = quat.to_matrix(self.state.orientation[b])
+        return (W @ self.state.modal[0, s]).reshape(-1, 3) @ R.T
+
+    def surface_positions(self, body: int = 0) -> np.ndarray:
+        """(n_render_b, 3) world positions of body `body`'s deformed render surface [m] (a copy)."""
+        return self._geom.verts[self._body(body)].copy()
+
+    def vertices(self, body: int = 0) -> np.ndarray:
+        """The same as :meth:`surface_positions` (the name of the output file's arrays)."""
+        return self.surface_positions(body)
+
+    def faces(self, body: int = 0) -> np.ndarray:
+        """(n_faces_b, 3) body `body`'s render triangles."""
+        return self.bodies.bodies[self._body(body)].faces
+
+    def modal_state(self, body: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """(z, zdot): copies of body `body`'s modal coordinates and velocities, (n_modes_b,) each."""
+        s = self.bodies.modes_of(self._body(body))
+        return self.state.modal[0, s].copy(), self.state.modal[1, s].copy()
+
+    def modal_coordinates(self, body: int = 0) -> np.ndarray:
+        """(n_modes_b,) body `body`'s modal coordinates z."""
+        return self.modal_state(body)[0]
 
     @property
     def contact_count(self) -> int:
         return 0 if self.info is None else self.info.n_contacts
 
     def energies(self) -> dict:
-        """Rigid kinetic, elastic (modal) and gravitational energy per body [J]."""
-        pe = -self.bodies.mass * (self.state.position @ self.world.gravity)
+        """Per body (n_bodies,) [J]: "kinetic" of the frame, "elastic" of the modes (strain and
+        deformation kinetic energy), "potential" of gravity (the deformation's share included for
+        anchored bodies)."""
+        g = self.world.gravity
+        pe = -self.bodies.mass * (self.state.position @ g)
+        for b in np.nonzero(self.bodies.anchored)[0]:
+            body = self.bodies.bodies[b]
+            if body.n_modes:
+                R = quat.to_matrix(self.state.orientation[b])
+                pe[b] -= float((body.gravity_basis @ (R.T @ g)) @ self.state.modal[0, self.bodies.modes_of(b)])
         return {"kinetic": kinetic_energy(self.bodies, self.state), "elastic": modal_energy(self.bodies, self.state),
                 "potential": pe}
 
+    def energy(self) -> float:
+        """Total mechanical energy [J]: the sum of energies() over its kinds and the bodies."""
+        return float(sum(v.sum() for v in self.energies().values()))
+
     def min_ground_gap(self) -> float:
-        """The lowest signed distance of any render vertex to any ground (inf without grounds)."""
+        """The lowest signed distance of any movable render vertex to any ground (inf without
+        grounds; an anchored body's fixed vertices are left out: they never move)."""
         out = np.inf
         for g in self.collision.grounds:
-            for V in self._geom.verts:
-                out = min(out, float(np.min((V - g.point) @ g.normal)))
+            for b, V in enumerate(self._geom.verts):
+                body = self.bodies.bodies[b]
+                if body.anchored:
+                    V = V[body.movable]
+                if len(V):
+                    out = min(out, float(np.min((V - g.point) @ g.normal)))
         return out
 
     # ---- recording ---------------------------------------------------------------------
     def frame(self) -> dict:
         """The current state as the arrays of one output frame."""
-        d = {"time": self.time, "body_positions": self.positions, "body_orientations": self.orientations,
-             "body_velocities": self.velocities, "body_angular_velocities": self.angular_velocities,
+        d = {"time": self.time, "body_positions": self.body_positions, "body_orientations": self.body_orientations,
+             "body_velocities": self.body_velocities, "body_angular_velocities": self.body_angular_velocities,
              "contact_counts": self.contact_count}
         for b in range(self.n_bodies):
-            d[f"vertices_{b}"] = self.vertices(b)
+            d[f"vertices_{b}"] = self.surface_positions(b)
             d[f"modal_coordinates_{b}"] = self.modal_coordinates(b)
         return d
 
@@ -285,7 +810,7 @@ class Scene:
         if bar is not None:
             bar.close()
         out = {"time": np.array([f["time"] for f in frames]), "body_masses": self.masses,
-               "body_inertias": self.inertias}
+               "body_inertias": self.inertias, "body_anchored": self.anchored}
         for key in frames[0]:
             if key != "time":
                 out[key] = np.array([f[key] for f in frames])
@@ -295,79 +820,10 @@ class Scene:
         out["ground_normals"] = np.array([g.normal for g in self.collision.grounds]).reshape(-1, 3)
         return out
 
-    # ---- interactive tools: named held loads, stepping with a hook, gravity --------------
-    def hold_force(self, key, body: int, force, point=None, torque=None, vertices=None, weights=None) -> None:
-        """Hold a world force [N] at a world point (default the centre of mass), plus an optional
-        world torque [N m], on `body` under the name `key`, replacing whatever `key` held before;
-        loads of other keys are kept.  The force's modal load is taken at the
-        render vertices `vertices` (ids) with `weights` (e.g. a face and its barycentric weights),
-        by default at the render vertex nearest `point`.  release_force(key) removes it."""
-        body = int(body)
-        if not 0 <= body < self.n_bodies:
-            raise IndexError(f"body {body} is not in the scene ({self.n_bodies} bodies)")
-        self.release_force(key)
-        f = np.asarray(force, float).reshape(3)
-        t = np.zeros(3) if torque is None else np.asarray(torque, float).reshape(3)
-        g = np.zeros(self.bodies.bodies[body].n_modes)
-        if point is not None:
-            p = np.asarray(point, float).reshape(3)
-            R = quat.to_matrix(self.state.orientation[body])
-            t = t + np.cross(p - self.state.position[body], f)
-            basis = self.bodies.bodies[body].point_basis
-            if vertices is None:
-                vertices = [int(np.argmin(np.linalg.norm(self._geom.verts[body] - p, axis=1)))]
-                weights = [1.0]
-            w = np.ones(len(vertices)) if weights is None else np.asarray(weights, float)
-            g = np.einsum("k,kij->ij", w, basis[np.asarray(vertices, np.int64)]).T @ (R.T @ f)
-        self._held[key] = (body, f, t, g)
-        self._add_held(body, f, t, g, 1.0)
 
-    def release_force(self, key) -> bool:
-        """Remove the load held under `key` by hold_force(); False when there is none."""
-        if key not in self._held:
-            return False
-        self._add_held(*self._held.pop(key), -1.0)
-        return True
-
-    @property
-    def held_forces(self) -> dict:
-        """{key: (body, world force (3,), world torque about the centre of mass (3,))} of hold_force()."""
-        return {k: (b, f.copy(), t.copy()) for k, (b, f, t, _) in self._held.items()}
-
-    def _add_held(self, body, f, t, g, sign):
-        B = self.bodies.n_bodies
-        F, tau, gg = self._loads if self._loads is not None else (np.zeros((B, 3)), np.zeros((B, 3)),
-                                                                  np.zeros(self.state.modal.shape[1]))
-        F, tau, gg = F.copy(), tau.copy(), gg.copy()
-        F[body] += sign * f
-        tau[body] += sign * t
-        gg[self.bodies.modes_of(body)] += sign * g
-        self._loads = (F, tau, gg)
-
-    def step_with(self, n: int, before=None):
-        """Advance n steps of dt like step(n), calling before(self, k) ahead of step k = 0 .. n-1 (to
-        update held forces between steps) with the BLAS pools limited once for all n; returns the
-        last StepInfo."""
-        with self._blas():
-            for k in range(int(n)):
-                if before is not None:
-                    before(self, k)
-                self._advance(1)
-        return self.info
-
-    @property
-    def gravity(self) -> np.ndarray:
-        """(3,) the gravity acceleration in use [m/s^2]."""
-        return np.array(self.world.gravity, float)
-
-    def set_gravity(self, gravity) -> None:
-        """Change the gravity acceleration [m/s^2] (3,) from the next step on."""
-        import dataclasses
-
-        g = np.asarray(gravity, float).reshape(3)
-        if not np.all(np.isfinite(g)):
-            raise OptionError(f"gravity must be finite, got {g.tolist()}")
-        self.world = dataclasses.replace(self.world, gravity=g)
+def _on_path(path: np.ndarray, t: float) -> np.ndarray:
+    """(3,) the point of keyframes path (n, 4) rows (t, x, y, z) at time t (linear, held at the ends)."""
+    return np.array([np.interp(t, path[:, 0], path[:, c]) for c in (1, 2, 3)])
 
 
 def _without_modes(m):

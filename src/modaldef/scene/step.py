@@ -22,10 +22,11 @@ import numpy as np
 from ..collision.contacts import Contacts
 from ..collision.detect import CollisionModel, cluster_contacts, detect, geometry, pair_contacts
 from ..collision.sweep import swept_pairs, travel_bounds
-from ..contact.constraint import force_stage, project_penetrations, velocity_stage
+from ..contact.constraint import force_stage, project_penetrations, settle_equalities, velocity_stage
 from ..contact.lcp import get_solver
 from ..contact.penalty import penalty_forces
 from ..contact.rows import Rows, contact_rows, row_values
+from ..rigid import quaternion as quat
 from ..rigid.motion import Transitions, advance
 from ..rigid.state import BodySet, State
 
@@ -65,16 +66,26 @@ class StepInfo:
     max_penetration: float = 0.0
     contacts: Contacts | None = None
     normal_forces: np.ndarray | None = None
+    constraint_impulses: np.ndarray | None = None   # (n_rows,) of the position constraints [N s]
 
 
 def external_forces(world: World, state: State, extra=None):
-    """Held (F (n_bodies, 3), tau (n_bodies, 3), g (n_modes,)): gravity (rigid part only: the elastic
-    modes of a free body are mass-orthogonal to translation, so uniform gravity does not deform it)
-    plus `extra` user loads."""
-    B = world.bodies.n_bodies
-    F = world.bodies.mass[:, None] * world.gravity[None, :]
+    """Held (F (n_bodies, 3), tau (n_bodies, 3), g (n_modes,)): gravity (for a free body the rigid
+    part only: its elastic modes are mass-orthogonal to translation, so uniform gravity does not
+    deform it; for an anchored body the modal part only) plus `extra` user loads."""
+    bodies = world.bodies
+    B = bodies.n_bodies
+    F = bodies.mass[:, None] * world.gravity[None, :]
     tau = np.zeros((B, 3))
     g = np.zeros(state.modal.shape[1])
+    if bodies.any_anchored:
+        # an anchored body's frame takes no force; gravity deforms it instead (its modal load)
+        for b in np.nonzero(bodies.anchored)[0]:
+            F[b] = 0.0
+            body = bodies.bodies[b]
+            if body.n_modes:
+                R = quat.to_matrix(state.orientation[b])
+                g[bodies.modes_of(b)] = body.gravity_basis @ (R.T @ world.gravity)
     if extra is not None:
         F, tau, g = F + extra[0], tau + extra[1], g + extra[2]
     return F, tau, g
@@ -84,12 +95,33 @@ def _add(a, b):
     return a[0] + b[0], a[1] + b[1], a[2] + b[2]
 
 
-def step(world: World, state: State, geom=None, raw: Contacts | None = None, loads=None):
+def _equalities(world: World, targets, t: float) -> Rows | None:
+    """The joint rows and the position constraints' rows aimed at their targets at time t: the
+    equality rows of the force stage (held forces that close them at the end of the sub-step)."""
+    if targets is None:
+        return world.joint_rows
+    own = targets.rows_at(t)
+    got = targets.cache.get(id(own))
+    if got is None or got[0] is not own:
+        got = targets.cache[id(own)] = (own, Rows.concatenate([world.joint_rows, own]))
+    return got[1]
+
+
+def step(world: World, state: State, geom=None, raw: Contacts | None = None, loads=None, targets=None):
     """Advance `state` by world.dt.  geom/raw: the geometry and raw contacts of `state` if known
-    (the previous step's end).  Returns (new state, its geometry, its raw contacts, StepInfo)."""
+    (the previous step's end); loads: (F, tau, g) user loads held over the step; targets: the
+    position constraints (an object with n_rows and rows_at(t) -> Rows from a body point to a
+    world target, the target where the point must be at time t: see Scene), met at the end of
+    every sub-step like joints, by held forces only (no impulse).  Returns (new state, its
+    geometry, its raw contacts, StepInfo)."""
     bodies, cm, tr = world.bodies, world.collision, world.transitions
     solver = get_solver(world.solver)
     info = StepInfo()
+    nj = 0 if world.joint_rows is None else len(world.joint_rows)
+    if targets is not None:
+        info.constraint_impulses = np.zeros(targets.n_rows)
+    record = {}
+    eq_vel = None if targets is None else np.concatenate([np.zeros(nj), targets.velocity])
     h_left = world.dt
     t_end = state.time + world.dt
     halvings = 4
@@ -108,24 +140,40 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
             pf, fn = penalty_forces(bodies, tr, state, pen, h_left, world.penalty_stiffness,
                                     world.penalty_damping)                     # contact: penalty
             ext = _add(ext, pf)
-            jf, _, _, _ = force_stage(bodies, tr, state, h_left, ext, Contacts.empty(), world.joint_rows,
-                                      world.friction_model, solver, world.inertial_loads)   # joints
+            jf, _, _, _ = force_stage(bodies, tr, state, h_left, ext, Contacts.empty(),
+                                      _equalities(world, targets, t_end), world.friction_model, solver,
+                                      world.inertial_loads, record=record)   # joints, constraints
             new = advance(bodies, tr, state, h_left, *_add(ext, jf), inertial=world.inertial_loads)
             info.normal_forces = fn
+            if len(record.get("joint", ())):
+                eq = _equalities(world, targets, t_end)
+                held = record.pop("joint")
+                new, kick = settle_equalities(bodies, state, new, eq, held, h_left, eq_vel)
+                if targets is not None:
+                    info.constraint_impulses += (h_left * held + kick)[nj:]
             state, geom, raw = new, None, None
             break
         contacts = cluster_contacts(raw, geom, world.cluster_radius)           # collision: clusters
         state, _ = project_penetrations(bodies, state, contacts, world.joint_rows, solver,
                                         0.01 * world.penetration_tolerance)    # contact: positions
-        state, _ = velocity_stage(bodies, state, contacts, world.joint_rows, world.friction_model,
-                                  solver, world.approach_tolerance)            # contact: impulses
+        if targets is None:
+            state, _ = velocity_stage(bodies, state, contacts, world.joint_rows, world.friction_model,
+                                      solver, world.approach_tolerance)        # contact: impulses
+        else:
+            # constraint points move with their targets' velocity over the step (joints: zero)
+            state, _ = velocity_stage(bodies, state, contacts, _equalities(world, targets, t_end),
+                                      world.friction_model, solver, world.approach_tolerance,
+                                      eq_vel, record)
+            info.constraint_impulses += record.pop("joint")[nj:]
         h = h_left
         for grow in range(6):
             swept, rows, touching = None, None, None
-            cf, fn, start, new = force_stage(bodies, tr, state, h, ext, contacts, world.joint_rows,
+            cf, fn, start, new = force_stage(bodies, tr, state, h, ext, contacts,
+                                             _equalities(world, targets, state.time + h),
                                              world.friction_model, solver, world.inertial_loads,
                                              gap_tol=0.01 * world.penetration_tolerance,
-                                             slop=np.inf, settle=_settle(state))    # contact: forces
+                                             slop=np.inf, settle=_settle(state),
+                                             record=record)    # contact: forces; joints, constraints
             total = _add(ext, cf)
             if new is None:
                 new = advance(bodies, tr, start, h, *total, inertial=world.inertial_loads)  # oscillators + rigid
@@ -155,6 +203,10 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
             else:
                 break
         info.normal_forces = fn
+        held = record.pop("joint", None)          # the equality rows' held forces, if any
+        if held is not None and not len(held):
+            held = None
+        eq = _equalities(world, targets, state.time + h) if held is not None else None
         # points that were clear at the start and crossed into another body: inside at the end, or
         # at a sample of the swept test (fraction `upto` of the sub-step)
         crossings = [] if swept is None else [swept]
@@ -165,6 +217,10 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
             if np.any(~touching):
                 crossings.append((1.0, rows.take(np.nonzero(~touching)[0])))
         if not crossings:
+            if held is not None:
+                new, kick = settle_equalities(bodies, start, new, eq, held, h, eq_vel)
+                if targets is not None:
+                    info.constraint_impulses += (h * held + kick)[nj:]
             state, geom, raw = new, geom1, raw1
             h_left -= h
             if h_left <= 1e-12 * world.dt:
@@ -175,6 +231,10 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
                 for upto, rows_c in crossings)
         info.n_backups += 1
         state = advance(bodies, tr, start, s * h, *total, inertial=world.inertial_loads)
+        if held is not None:
+            state, kick = settle_equalities(bodies, start, state, eq, held, s * h, eq_vel)
+            if targets is not None:
+                info.constraint_impulses += (s * h * held + kick)[nj:]
         h_left -= s * h
         geom, raw = None, None
         if h_left <= 1e-12 * world.dt:

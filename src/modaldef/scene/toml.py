@@ -22,16 +22,18 @@ TOP = {
     "penalty_stiffness": 1e5, "penalty_damping": None, "inertial_loads": False, "max_substeps": 16,
     "solver": "daqp", "title": "", "blas_threads": 1,
 }
-TABLES = {"ground", "body", "joint", "camera", "video"}
+TABLES = {"ground", "body", "joint", "pin", "drag", "camera", "video"}
 GROUND = {"point": [0.0, 0.0, 0.0], "normal": [0.0, 0.0, 1.0], "friction": 0.5}
 BODY = {
     "shape": None, "model": None, "mesh": None, "name": None,
     "young": 1e6, "poisson": 0.4, "density": 1000.0, "modes": 20, "damping": None, "mass": "consistent",
     "embed": False, "lattice": None, "max_tets": None, "tet_size": None,
     "position": [0.0, 0.0, 0.0], "orientation": [1.0, 0.0, 0.0, 0.0], "velocity": [0.0, 0.0, 0.0],
-    "angular_velocity": [0.0, 0.0, 0.0], "friction": 0.5, "color": None,
+    "angular_velocity": [0.0, 0.0, 0.0], "friction": 0.5, "color": None, "fix_box": None,
 }
 JOINT = {"bodies": None, "point": None}
+PIN = {"body": None, "point": None, "release": None}
+DRAG = {"body": None, "point": None, "path": None, "release": None}
 CAMERA = {"position": None, "target": None, "fov": 40.0, "up": None}
 VIDEO = {"width": 640, "height": 480, "shadows": True}
 CONTACT_MODES = ("constraint", "penalty")
@@ -173,7 +175,14 @@ def check_scene(raw: dict, base_dir=".", where=None) -> dict:
         if len(given) != 1:
             raise OptionError(f"{where('body', i, None)} needs exactly one of shape, model, mesh "
                               f"(got {', '.join(given) or 'none'})")
+        from ..model import ModalModel
+
         for k in ("model", "mesh"):
+            if k == "model" and isinstance(bb[k], ModalModel):
+                continue                              # an in-memory model (Scene.from_dict / from_models)
+            if bb[k] is not None and not isinstance(bb[k], (str, Path)):
+                raise OptionError(f"{Wb(k)} must be a file path{' or a ModalModel' if k == 'model' else ''}, "
+                                  f"got {type(bb[k]).__name__}")
             if bb[k] is not None:
                 p = Path(bb[k])
                 p = p if p.is_absolute() else base_dir / p
@@ -205,6 +214,21 @@ def check_scene(raw: dict, base_dir=".", where=None) -> dict:
         bb["friction"] = _num(bb["friction"], Wb("friction"), 0)
         if bb["color"] is not None:
             bb["color"] = _vec(bb["color"], 3, Wb("color"))
+        if bb["fix_box"] is not None:
+            fb = bb["fix_box"]
+            if isinstance(fb, list) and fb and not isinstance(fb[0], list):
+                fb = [fb]
+            if not (isinstance(fb, list) and fb):
+                raise OptionError(f"{Wb('fix_box')} must be a list of boxes [x0, y0, z0, x1, y1, z1] "
+                                  "(mesh coordinates), got {bb['fix_box']!r}")
+            boxes = [_vec(x, 6, Wb("fix_box")) for x in fb]
+            for x in boxes:
+                if not all(x[c] <= x[c + 3] for c in range(3)):
+                    raise OptionError(f"{Wb('fix_box')}: box {x} has a lower corner above its upper one")
+            if bb["model"] is not None:
+                raise OptionError(f"{Wb('fix_box')} applies to 'shape' and 'mesh' bodies (they are precomputed "
+                                  "with it); a 'model' is anchored when it was precomputed with fixed nodes")
+            bb["fix_box"] = boxes
         bb["name"] = str(bb["name"]) if bb["name"] is not None else f"body{i}"
         bb["_where"] = where("body", i, None)
         s["body"].append(bb)
@@ -229,6 +253,34 @@ def check_scene(raw: dict, base_dir=".", where=None) -> dict:
             raise OptionError(f"{where('joint', i, None)} needs a 'point' (world position at the start)")
         s["joint"].append({"bodies": list(ids), "point": _vec(j["point"], 3, where("joint", i, "point")),
                            "_where": where("joint", i, None)})
+
+    for table, keys in (("pin", PIN), ("drag", DRAG)):
+        items = raw.get(table, [])
+        if isinstance(items, dict):
+            items = [items]
+        s[table] = []
+        for i, c in enumerate(items):
+            _known(c, keys, where, table, i)
+            Wc = lambda k: where(table, i, k)  # noqa: E731
+            b = c.get("body")
+            if isinstance(b, bool) or not isinstance(b, int) or not 0 <= b < len(s["body"]):
+                raise OptionError(f"{Wc('body')} must be a body index from 0 to {len(s['body']) - 1}, got {b!r}")
+            if c.get("point") is None:
+                raise OptionError(f"{where(table, i, None)} needs a 'point' (a world point at t = 0; the "
+                                  "body's nearest surface point is used)")
+            out = {"body": b, "point": _vec(c["point"], 3, Wc("point")),
+                   "release": _num(c.get("release"), Wc("release"), 0, allow_none=True),
+                   "_where": where(table, i, None)}
+            if table == "drag":
+                path = c.get("path")
+                if not (isinstance(path, list) and path):
+                    raise OptionError(f"{Wc('path')} must be a list of [t, x, y, z] keyframes")
+                rows = [_vec(k, 4, Wc("path")) for k in path]
+                ts = [r[0] for r in rows]
+                if any(b_ <= a_ for a_, b_ in zip(ts, ts[1:])):
+                    raise OptionError(f"{Wc('path')}: keyframe times must increase, got {ts}")
+                out["path"] = rows
+            s[table].append(out)
 
     cam = raw.get("camera", {})
     _known(cam, CAMERA, where, "camera", None)

@@ -25,6 +25,7 @@ import numpy as np
 
 from ..errors import OptionError
 from ..rigid import quaternion as quat
+from ..runtime.points import Points
 from .controller import Stats
 from .picking import SurfacePoint, nearest_surface_point, ray_triangles, vertex_faces
 
@@ -69,6 +70,7 @@ class Grab:
     applied: np.ndarray
     applied_vel: np.ndarray = field(default_factory=lambda: np.zeros(3))
     force: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    handle: object = None        # the scene's HeldForce of the spring (made at the first step)
 
 
 @dataclass
@@ -138,7 +140,7 @@ class SceneController:
         self._faces = [np.asarray(scene.faces(b), np.int64) for b in range(scene.n_bodies)]
         self._vert_faces = [vertex_faces(f, len(scene.vertices(b))) for b, f in enumerate(self._faces)]
         self.masses = scene.masses
-        self.initial_positions = scene.positions
+        self.initial_positions = scene.body_positions
         v = np.concatenate([scene.vertices(b) for b in range(scene.n_bodies)])
         lo, hi = v.min(0), v.max(0)
         self.center = 0.5 * (lo + hi)
@@ -185,7 +187,7 @@ class SceneController:
     def point_velocity(self, body: int, position) -> np.ndarray:
         """(3,) world velocity of the body's rigid frame at world `position` (3,)."""
         s = self.scene
-        w = s.angular_velocities[body]
+        w = s.body_angular_velocities[body]
         return s.state.velocity[body] + np.cross(w, np.asarray(position, float) - s.state.position[body])
 
     # ---- picking -----------------------------------------------------------------------
@@ -270,8 +272,9 @@ class SceneController:
             g = self.grabs.pop(client, None)
             if g is None:
                 return False
-            self.scene.release_force(("grab", client))
-            v = self.scene.velocities[g.body]
+            if g.handle is not None:
+                g.handle.release()
+            v = self.scene.body_velocities[g.body]
             self._log(f"release body {g.body} at {np.linalg.norm(v):.2f} m/s")
             self._changed()
             return True
@@ -295,7 +298,7 @@ class SceneController:
             V = s.vertices(g.body)
             ids = self._faces[g.body][g.point.face]
             p = g.point.bary @ V[ids]
-            w = s.angular_velocities[g.body]
+            w = s.body_angular_velocities[g.body]
             vp = s.state.velocity[g.body] + np.cross(w, p - s.state.position[g.body])
             f = m * omega ** 2 * (g.applied - p) + 2.0 * GRAB_ZETA * m * omega * (g.applied_vel - vp)
             cap = MAX_ACCEL * m * gnorm / 9.81
@@ -306,7 +309,11 @@ class SceneController:
             inertia = R @ s.bodies.bodies[g.body].inertia @ R.T
             torque = -GRAB_SPIN * omega * (inertia @ w)
             g.force = f
-            s.hold_force(("grab", client), g.body, f, p, torque=torque, vertices=ids, weights=g.point.bary)
+            if g.handle is None:
+                g.handle = s.hold_force(g.body, Points.surface([g.point.face], g.point.bary[None]), f,
+                                        torque=torque)
+            else:
+                g.handle.set(f, torque=torque)
 
     # ---- poke --------------------------------------------------------------------------
     def poke(self, hit: Hit, direction, strength: float | None = None) -> np.ndarray:
@@ -317,8 +324,8 @@ class SceneController:
             d = d / max(np.linalg.norm(d), 1e-300)
             k = self.poke_strength if strength is None else float(strength)
             j = k * POKE_SPEED * float(self.masses[hit.body]) * d
-            ids = self._faces[hit.body][hit.face]
-            self._kicks.append((int(hit.body), j, np.asarray(hit.position, float), ids, np.asarray(hit.bary, float)))
+            self._kicks.append((int(hit.body), j, np.asarray(hit.position, float), int(hit.face),
+                                np.asarray(hit.bary, float)))
             self._log(f"poke body {hit.body}: {np.linalg.norm(j):.3g} N s")
             self._changed()
             return j
@@ -343,22 +350,15 @@ class SceneController:
 
         def before(scene, k):
             if k == 0:
-                for i, (b, j, p, ids, w) in enumerate(kicks):
-                    scene.hold_force(("poke", i), b, j / dt, p, vertices=ids, weights=w)
-            elif k == 1:
-                for i in range(len(kicks)):
-                    scene.release_force(("poke", i))
+                for b, j, p, face, w in kicks:        # a poke: its impulse as a force over one step
+                    scene.apply_force(b, Points.surface([face], w[None]), j / dt)
             if self.grabs:
                 self._update_grabs(dt)
 
-        try:
-            if kicks or self.grabs:
-                s.step_with(n, before)
-            else:
-                s.step(n)
-        finally:
-            for i in range(len(kicks)):
-                s.release_force(("poke", i))
+        if kicks or self.grabs:
+            s.step_with(n, before)
+        else:
+            s.step(n)
         self._changed()
 
     def single_step(self, n: int | None = None) -> None:

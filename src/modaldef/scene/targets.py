@@ -1,0 +1,88 @@
+"""Manipulation constraints of a scene (paper 3.4.1 on free and anchored bodies): the handles'
+bookkeeping and the rows the step function meets.
+
+A position constraint (pin, drag) holds k material points of one body at world targets: 3 rows
+per point (the world axes) from the point to its target, met at the end of every (sub)step by
+held forces like a joint (scene.step), so after the step the point is where it was asked to be,
+to round-off, and the body's momentum changes by exactly the constraint's impulse.  Within a
+step the target moves linearly from where it was at the start of the step to its new value.
+
+A velocity constraint holds the points' velocities at world targets at the end of every step: an
+impulse at the end of the step (exact: velocities respond linearly to impulses).  An acceleration
+constraint holds the points' accelerations at the end of the step under its held force, found by
+Newton iterations on the step's own dynamics (the other held loads included, contact forces of
+the same step not: a body accelerated into contact meets its target before the contact acts).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..contact.rows import Rows
+
+_AXES = np.eye(3)
+
+
+class PointSet:
+    """k material points of body `body` as weighted body points: pts, w (k, 3) (indices into the
+    body's point table and their weights, the form contact and joint rows use)."""
+
+    def __init__(self, body: int, points, pts: np.ndarray, w: np.ndarray):
+        self.body = body
+        self.points = points
+        self.pts = np.asarray(pts, np.int64)
+        self.w = np.asarray(w, float)
+
+    def __len__(self) -> int:
+        return int(self.pts.shape[0])
+
+    def rows(self, targets: np.ndarray | None = None) -> Rows:
+        """3k rows (point-major: x, y, z of point 0, ...) from the points to world targets (k, 3)."""
+        k = len(self)
+        pts = np.repeat(self.pts, 3, axis=0)
+        w = np.repeat(self.w, 3, axis=0)
+        n = 3 * k
+        world = np.zeros((n, 3)) if targets is None else np.repeat(np.asarray(targets, float), 3, axis=0)
+        zi = np.zeros((n, 3), np.int64)
+        return Rows(body_a=np.full(n, self.body, np.int64), pts_a=pts, w_a=w,
+                    body_b=np.full(n, -1, np.int64), pts_b=zi, w_b=np.zeros((n, 3)), world_b=world,
+                    direction=np.tile(_AXES, (k, 1)), lower=np.full(n, -np.inf), upper=np.full(n, np.inf))
+
+
+class PositionTargets:
+    """The active position constraints of a step: their rows (stacked in handle order), the
+    targets at the start of the step and at its end.  rows_at(t) aims them at time t."""
+
+    def __init__(self, constraints, t0: float, t1: float):
+        self.constraints = list(constraints)
+        self.t0, self.t1 = float(t0), float(t1)
+        self.base = Rows.concatenate([c._set.rows() for c in self.constraints])
+        self.start = np.concatenate([np.repeat(c._start, 3, axis=0) for c in self.constraints])
+        self.end = np.concatenate([np.repeat(c._target, 3, axis=0) for c in self.constraints])
+        self.n_rows = len(self.base)
+        # the targets' velocity over the step (n_rows,): the rows' relative velocity in the
+        # velocity stage (a pin's is zero: it is a ball joint to the world)
+        self.velocity = ((self.end - self.start) / (self.t1 - self.t0) if self.t1 > self.t0
+                         else np.zeros_like(self.end))[np.arange(self.n_rows), np.tile([0, 1, 2], self.n_rows // 3)]
+        self._cache: dict = {}
+        self.cache: dict = {}       # for the step function
+
+    def rows_at(self, t: float) -> Rows:
+        s = 1.0 if self.t1 <= self.t0 else min(max((t - self.t0) / (self.t1 - self.t0), 0.0), 1.0)
+        got = self._cache.get(s)
+        if got is None:
+            r = self.base
+            world = self.end if s == 1.0 else self.start + s * (self.end - self.start)
+            got = Rows(r.body_a, r.pts_a, r.w_a, r.body_b, r.pts_b, r.w_b, world, r.direction, r.lower, r.upper)
+            # the body-frame sides of the points are the same for every target: computed once
+            got._sides = self.base._sides
+            self._cache[s] = got
+        return got
+
+    def slices(self):
+        """[(constraint, slice of its rows)]."""
+        out, r0 = [], 0
+        for c in self.constraints:
+            n = 3 * len(c._set)
+            out.append((c, slice(r0, r0 + n)))
+            r0 += n
+        return out

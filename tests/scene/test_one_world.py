@@ -1,0 +1,181 @@
+"""One world: anchored and free bodies in one scene, with contact, joints and manipulation
+constraints on both kinds (paper 3.4)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse.linalg as spla
+
+import modaldef
+from modaldef import OptionError, Points
+from modaldef.scene import Scene
+
+BEAM = {"shape": "beam:0.6,0.06,0.06:20", "fix_box": [[-1, -1, -1, 1e-6, 1, 1]], "young": 5e7,
+        "poisson": 0.3, "density": 1000.0, "modes": 20, "damping": [1e-4, 40.0], "position": [0, 0, 0.5]}
+BOX = {"shape": "box:0.06,0.06,0.06:2,2,2", "young": 2e7, "poisson": 0.3, "density": 2000.0, "modes": 6,
+       "damping": [1e-4, 40.0], "position": [0.45, 0.03, 0.5 + 0.06 + 0.03 + 0.001]}
+
+
+def _settle(sc: Scene, seconds: float):
+    worst = 0.0
+    for _ in range(int(round(seconds / sc.dt))):
+        info = sc.step()
+        worst = max(worst, info.max_penetration)
+    return worst
+
+
+def _tip_z(sc: Scene) -> float:
+    """Mean vertical displacement of the beam's free-end nodes [m]."""
+    X = sc.bodies.bodies[0].model.rest_positions
+    tip = X[:, 0] > X[:, 0].max() - 1e-9
+    return float(sc.displacements(0)[tip, 2].mean())
+
+
+def test_box_resting_on_a_clamped_beam_bends_it_as_a_static_fem_solve():
+    alone = Scene.from_dict({"dt": 2e-3, "body": [dict(BEAM)]})
+    both = Scene.from_dict({"dt": 2e-3, "body": [dict(BEAM), dict(BOX)]})
+    assert list(both.anchored) == [True, False]
+    _settle(alone, 1.5)
+    worst = _settle(both, 1.5)
+    assert np.linalg.norm(both.body_velocities[1]) < 1e-3          # the box has come to rest on it
+    box_share = _tip_z(both) - _tip_z(alone)
+    # the reference: K u = f on the full mesh, the box's weight spread over the top nodes under it
+    model = both.bodies.bodies[0].model
+    X = model.rest_positions
+    lo, hi = np.array([0.42, 0.0]), np.array([0.48, 0.06])
+    top = np.nonzero((X[:, 2] > 0.06 - 1e-9) & np.all((X[:, :2] >= lo - 1e-9) & (X[:, :2] <= hi + 1e-9), axis=1))[0]
+    edge = np.isclose(X[top, :2], lo) | np.isclose(X[top, :2], hi)
+    w = np.prod(np.where(edge, 0.5, 1.0), axis=1)
+    f = np.zeros(3 * model.n_nodes)
+    f[3 * top + 2] = -both.masses[1] * 9.81 * w / w.sum()
+    free = np.setdiff1d(np.arange(3 * model.n_nodes), (3 * model.fixed_nodes[:, None] + np.arange(3)).ravel())
+    K = model.stiffness_matrix().tocsc()[free][:, free]
+    u = np.zeros(3 * model.n_nodes)
+    u[free] = spla.spsolve(K, f[free])
+    tip = X[:, 0] > X[:, 0].max() - 1e-9
+    ref = float(u.reshape(-1, 3)[tip, 2].mean())
+    assert ref < 0 and abs(box_share - ref) <= 0.10 * abs(ref), (box_share, ref)
+    assert worst <= both.world.penetration_tolerance                 # nothing sinks in
+
+
+def _free_box(gravity=(0.0, 0.0, 0.0), modes=10):
+    return Scene.from_dict({"dt": 1e-3, "gravity": list(gravity),
+                            "body": [{"shape": "box:0.2,0.1,0.1:4,2,2", "young": 1e5, "modes": modes,
+                                      "position": [0, 0, 1], "damping": [1e-3, 1.0]}]})
+
+
+def test_a_dragged_free_body_meets_its_target_and_gains_exactly_the_constraint_impulse():
+    sc = _free_box()
+    p = sc.surface_point(0, [0.1, 0.05, 1.05])
+    x0 = sc.point_positions(0, p)[0]
+    h = sc.drag(0, p, x0)
+    m = float(sc.masses[0])
+    impulse = np.zeros(3)
+    for i in range(300):
+        t = (i + 1) * sc.dt
+        target = x0 + [0.2 * np.sin(2 * np.pi * t), 0.1 * t, 0.05 * t * t]
+        h.move(target)
+        sc.step()
+        impulse += h.force[0] * sc.dt
+        assert np.linalg.norm(sc.point_positions(0, p)[0] - target) <= 1e-12
+        assert h.error <= 1e-12
+        np.testing.assert_allclose(m * sc.body_velocities[0], impulse, rtol=0, atol=1e-12 * np.linalg.norm(impulse) + 1e-15)
+    assert np.linalg.norm(impulse) > 0.05                  # it was pulled hard
+    h.release()
+    assert sc.constraints == ()
+    P = m * sc.body_velocities[0]
+    L = sc.body_angular_momenta[0]
+    sc.step(200)
+    np.testing.assert_allclose(m * sc.body_velocities[0], P, rtol=1e-13, atol=1e-16)
+    np.testing.assert_allclose(sc.body_angular_momenta[0], L, rtol=1e-9, atol=1e-14)
+
+
+def test_a_pinned_free_body_swings_below_its_pin_without_gaining_energy():
+    sc = _free_box(gravity=(0, 0, -9.81), modes=0)
+    p = sc.surface_point(0, [0.1, 0.05, 1.05])
+    pin = sc.pin(0, p)
+    x_pin = sc.point_positions(0, p)[0]
+    e0 = sc.energy()
+    d = np.linalg.norm(sc.body_positions[0] - x_pin)
+    com = []
+    for _ in range(3000):
+        sc.step()
+        assert np.linalg.norm(sc.point_positions(0, p)[0] - x_pin) <= 1e-12
+        com.append(sc.body_positions[0])
+    com = np.array(com)
+    # a rigid body on a ball joint: energy kept (RATTLE-like settling of the joint velocities),
+    # its centre of mass on the sphere about the pin, below it on average
+    assert abs(sc.energy() - e0) <= 1e-6 * abs(e0)
+    np.testing.assert_allclose(np.linalg.norm(com - x_pin, axis=1), d, rtol=1e-9)
+    assert com[:, 2].mean() < x_pin[2] - 0.5 * d
+    assert pin.force.shape == (1, 3) and pin.force[0, 2] > 0        # it holds the body up
+
+
+def test_a_pinned_anchored_body_and_the_simulation_agree():
+    """Pinning a point of an anchored body in a scene is the Simulation's position constraint."""
+    model = modaldef.precompute("beam:0.6,0.06,0.06:12", fix_box=[(-1, -1, -1, 1e-6, 1, 1)], modes=12,
+                                young=1e6, poisson=0.3, density=1000.0, damping=(1e-3, 2.0))
+    tip = Points.nodes([int(np.argmax(model.rest_positions[:, 0]))])
+    sc = Scene.from_models(model, dt=1e-3, gravity=[0, 0, -9.81])
+    sim = modaldef.Simulation(model, dt=1e-3)
+    sim.set_gravity((0, 0, -9.81))
+    target = model.rest_positions[tip.ids] + [0, 0.01, 0.02]
+    a = sc.drag(0, tip, target)
+    b = sim.drag(tip, target)
+    sc.step(200)
+    sim.step(200)
+    np.testing.assert_allclose(sc.point_positions(0, tip), target, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(sim.point_positions(tip), target, rtol=0, atol=1e-12)
+    # the rest of the beam: both meet the same constraint with forces held over the step
+    np.testing.assert_allclose(sc.positions(0), sim.positions(), rtol=0, atol=2e-3 * 0.02)
+    assert np.all(np.isfinite(a.force)) and a.force.shape == b.force.shape
+
+
+def test_scene_file_pins_drags_and_anchors(tmp_path):
+    path = tmp_path / "scene.toml"
+    path.write_text("""
+dt = 0.002
+gravity = [0, 0, -9.81]
+[[body]]
+shape = "beam:0.6,0.06,0.06:12"
+fix_box = [[-1, -1, -1, 1e-6, 1, 1]]
+young = 1e6
+modes = 10
+position = [0, 0, 0.5]
+[[body]]
+shape = "box:0.1,0.1,0.1:2,2,2"
+position = [0.3, 0.5, 0.5]
+modes = 4
+[[pin]]
+body = 1
+point = [0.35, 0.55, 0.55]
+[[drag]]
+body = 0
+point = [0.6, 0.03, 0.56]
+path = [[0.0, 0.6, 0.03, 0.56], [0.2, 0.6, 0.03, 0.66]]
+release = 0.3
+""")
+    sc = Scene.from_toml(path)
+    assert list(sc.anchored) == [True, False]
+    pin, drag = sc.constraints
+    x_pin = sc.point_positions(1, pin.points)[0]
+    sc.step(100)                                      # t = 0.2: the drag's path ends here
+    np.testing.assert_allclose(sc.point_positions(0, drag.points)[0], [0.6, 0.03, 0.66], atol=1e-3)
+    assert np.linalg.norm(sc.point_positions(1, pin.points)[0] - x_pin) <= 1e-12
+    sc.step(60)                                       # released at 0.3 s
+    assert not drag.active and pin.active
+    rec = sc.run(duration=0.02)
+    assert rec["body_anchored"].tolist() == [True, False]
+    np.testing.assert_array_equal(rec["body_positions"][:, 0], np.broadcast_to(rec["body_positions"][0, 0], (len(rec["time"]), 3)))
+
+
+def test_anchored_bodies_refuse_velocities_and_bad_keys_are_named(tmp_path):
+    with pytest.raises(OptionError, match="anchored.*velocity"):
+        Scene.from_dict({"body": [dict(BEAM, velocity=[1, 0, 0])]})
+    with pytest.raises(OptionError, match="fix_box"):
+        Scene.from_dict({"body": [dict(BEAM, fix_box=[[0, 0, 0, 1, 1]])]})
+    with pytest.raises(OptionError, match="pin\\[0\\].body"):
+        Scene.from_dict({"body": [dict(BEAM)], "pin": [{"body": 3, "point": [0, 0, 0]}]})
+    with pytest.raises(OptionError, match="keyframe times must increase"):
+        Scene.from_dict({"body": [dict(BEAM)], "drag": [{"body": 0, "point": [0, 0, 0],
+                                                          "path": [[0.1, 0, 0, 0], [0.0, 0, 0, 1]]}]})
