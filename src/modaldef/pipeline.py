@@ -247,20 +247,15 @@ def precompute(source, *, young: float = DEFAULTS["young"], poisson: float = DEF
             is_free[(3 * fixed[:, None] + np.arange(3)).ravel()] = False
             free_dofs = np.where(is_free)[0]
             R = np.zeros((n_dof, 0))
-            n_avail = len(free_dofs)
-            if opts["modes"] > n_avail:
-                raise OptionError(f"asked for {opts['modes']} modes but the mesh has only {n_avail} free DOFs; "
-                                  "ask for fewer (--modes) or use a finer mesh")
+            # solve_modes checks the count (check_n_modes: at most the free DOFs) and serves a
+            # request for all or most of them with a dense solve.
             res = solve_modes(reduce_dofs(K, free_dofs), reduce_dofs(M, free_dofs), opts["modes"],
                               progress=prog.update)
             W = np.zeros((n_dof, res.vectors.shape[1]))
             W[free_dofs] = res.vectors
         else:
-            R = rigid_basis(nodes, M, components)
-            n_avail = n_dof - R.shape[1]
-            if opts["modes"] > n_avail:
-                raise OptionError(f"asked for {opts['modes']} modes but the free body has only {n_avail} elastic "
-                                  "DOFs; ask for fewer (--modes) or use a finer mesh")
+            R = rigid_basis(nodes, M, components)      # 6 per component, stored apart
+            # At most n_dof - 6 components elastic modes (checked by solve_modes).
             res = solve_modes(K, M, opts["modes"], rigid_basis=R, progress=prog.update)
             W = res.vectors
         lam = res.eigenvalues

@@ -68,6 +68,29 @@ def test_more_modes_than_free_body_dofs(tmp_path, capsys):
     assert code == 2 and "elastic DOFs" in err
 
 
+@pytest.mark.parametrize("source,anchor,n_all", [(BEAM, CLAMP, 96), ("box:1,1,1:1,1,1", [], 18)],
+                         ids=["clamped-beam", "free-box"])
+def test_all_modes_accepted_one_more_refused(tmp_path, capsys, source, anchor, n_all):
+    # Clamped beam: 36 nodes, 4 fixed -> 96 free DOFs; free cube: 24 DOFs less 6 rigid-body motions.
+    import modaldef
+
+    model = tmp_path / "all.npz"
+    code, _, err = run(capsys, "precompute", source, "-o", str(model), "-q", *anchor, "--modes", str(n_all),
+                       "--min-resolution", "0")
+    assert code == 0, err
+    m = modaldef.load(model)
+    assert m.n_modes == n_all and m.meta["culling"]["culled"] == []
+    np.testing.assert_allclose(m.modes.T @ (m.mass_matrix() @ m.modes), np.eye(n_all), atol=1e-10)
+    bad = tmp_path / "more.npz"
+    code, out, err = run(capsys, "precompute", source, "-o", str(bad), "-q", *anchor, "--modes", str(n_all + 1),
+                         "--min-resolution", "0")
+    assert code == 2 and "Traceback" not in err
+    lines = [ln for ln in err.strip().splitlines() if ln.startswith("modaldef: error: ")]
+    assert len(lines) == 1 and f"asked for {n_all + 1} modes" in lines[0], err
+    assert f"ask for at most {n_all} modes" in lines[0], err
+    assert not bad.exists()
+
+
 def test_free_component_in_anchored_body(tmp_path, capsys):
     from modaldef.mesh.shapes import box
 

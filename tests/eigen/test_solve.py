@@ -152,9 +152,11 @@ def test_cube_repeated_eigenvalues():
 
 def test_bad_n_modes():
     K, M, R, _ = _problem(1.0, 1.0, 1.0, 1, 1, 1, False)   # 8 nodes: 24 DOFs, 18 elastic
-    with pytest.raises(OptionError, match="asked for 18 modes but the mesh has only 18 free DOFs"):
-        solve_modes(K, M, 18, rigid_basis=R)
-    with pytest.raises(OptionError, match="asked for 50 modes"):
+    assert solve_modes(K, M, 18, rigid_basis=R).eigenvalues.shape == (18,), "all elastic modes may be asked for"
+    with pytest.raises(OptionError, match=r"asked for 19 modes but the free body has only 18 elastic DOFs "
+                                          r"\(24 DOFs less 6 rigid-body motions\): ask for at most 18 modes"):
+        solve_modes(K, M, 19, rigid_basis=R)
+    with pytest.raises(OptionError, match="asked for 50 modes but the mesh has only 24 free DOFs: ask for at most 24"):
         solve_modes(K, M, 50)
     for bad in (0, -3):
         with pytest.raises(OptionError, match="at least 1"):
@@ -163,14 +165,83 @@ def test_bad_n_modes():
         solve_modes(K, M, 2.5, rigid_basis=R)
     with pytest.raises(OptionError, match="rigid_basis"):
         solve_modes(K, M, 3, rigid_basis=R[:-3])
+    with pytest.raises(OptionError, match="unknown eigensolver method 'qr'"):
+        solve_modes(K, M, 3, rigid_basis=R, method="qr")
+    # The ARPACK reference cannot return every pair; it says so.
+    with pytest.raises(OptionError, match="at most 17 of the 18 modes"):
+        solve_modes_arpack(K, M, 18, rigid_basis=R)
 
 
-def test_almost_all_modes_of_a_tiny_mesh():
-    # n_modes = free DOFs - 1: the Krylov basis fills the whole space (partial last block).
+@pytest.mark.parametrize("n_modes", [17, 18], ids=["all-but-one", "all"])
+def test_almost_all_modes_of_a_tiny_mesh(n_modes):
+    # The Lanczos run forced on a request for (almost) every mode: the Krylov basis fills the
+    # whole space (partial last block), and Rayleigh-Ritz on it is exact.
     K, M, R, _ = _problem(1.0, 1.0, 1.0, 1, 1, 1, False)
     lam_ref, U_ref = _dense(1.0, 1.0, 1.0, 1, 1, 1, False)
-    res = solve_modes(K, M, 17, rigid_basis=R, block_size=5)
-    _check_against_dense(res, K, M, R, lam_ref, U_ref, 17)
+    res = solve_modes(K, M, n_modes, rigid_basis=R, block_size=5, method="lanczos")
+    assert res.info["method"] == "lanczos"
+    _check_against_dense(res, K, M, R, lam_ref, U_ref, n_modes)
+
+
+@pytest.mark.parametrize("clamped", [True, False], ids=["clamped", "free"])
+def test_all_modes_dense_path(clamped):
+    """Every elastic mode (288 clamped, 336 - 6 free): the dense path, against the dense solve of
+    the whole (K, M) (for the free body: its eigenvalues past the six zero ones), eigenspace by
+    eigenspace; the modes are M-orthonormal, M-orthogonal to the rigid ones, and complete."""
+    K, M, R, _ = _problem(*BAR, clamped)
+    lam_ref, U_ref = _dense(*BAR, clamped)
+    n_all = K.shape[0] - (0 if R is None else 6)
+    assert len(lam_ref) == n_all
+    res = solve_modes(K, M, n_all, rigid_basis=R)
+    assert res.info["method"] == "dense" and res.info["converged"] and not res.info["cluster_split"]
+    _check_against_dense(res, K, M, R, lam_ref, U_ref, n_all, tol=1e-10)
+    W = res.vectors
+    # Complete: with the rigid modes, W W^T M is the identity (any displacement is a sum of modes).
+    B = W if R is None else np.hstack([R, W])
+    assert np.abs(B @ (B.T @ M.toarray()) - np.eye(K.shape[0])).max() < 1e-9
+    # Diagonalizes K: W^T K W = diag(lambda).
+    Kw = W.T @ (K @ W)
+    assert np.abs(Kw - np.diag(res.eigenvalues)).max() < 1e-10 * res.eigenvalues.max()
+
+
+def test_dense_and_lanczos_agree_and_auto_picks_by_share():
+    from modaldef.eigen import solve as solve_mod
+
+    K, M, R, _ = _problem(*BAR, False)                       # 330 elastic modes
+    lam_ref, U_ref = _dense(*BAR, False)
+    small = solve_modes(K, M, 12, rigid_basis=R)
+    assert small.info["method"] == "lanczos"
+    k = int(np.ceil(solve_mod.DENSE_FRACTION * 330))
+    assert solve_modes(K, M, k - 1, rigid_basis=R).info["method"] == "lanczos"
+    big = solve_modes(K, M, k, rigid_basis=R)
+    assert big.info["method"] == "dense"
+    lz = solve_modes(K, M, k, rigid_basis=R, method="lanczos")
+    for res in (big, lz):
+        _check_against_dense(res, K, M, R, lam_ref, U_ref, k)
+    np.testing.assert_allclose(big.eigenvalues, lz.eigenvalues, rtol=1e-10)
+    forced = solve_modes(K, M, 12, rigid_basis=R, method="dense")
+    assert forced.info["method"] == "dense"
+    np.testing.assert_allclose(forced.eigenvalues, small.eigenvalues, rtol=1e-10)
+
+
+def test_dense_path_reports_a_cut_cluster():
+    K, M, R, _ = _problem(*CUBE, False)
+    lam_ref, U_ref = _dense(*CUBE, False)
+    end = next(b for a, b in _clusters(lam_ref) if b - a >= 2 and b >= 8)
+    for n_modes in (end, end - 1):
+        res = solve_modes(K, M, n_modes, rigid_basis=R, method="dense")
+        _check_against_dense(res, K, M, R, lam_ref, U_ref, n_modes)
+        assert res.info["cluster_split"] == (n_modes == end - 1)
+
+
+def test_all_modes_of_a_mesh_too_large_for_the_dense_solve_are_refused(monkeypatch):
+    from modaldef.eigen import solve as solve_mod
+
+    K, M, R, _ = _problem(*BAR, True)                        # 288 DOFs
+    monkeypatch.setattr(solve_mod, "DENSE_MAX_DOFS", 200)
+    with pytest.raises(OptionError, match=r"all 288 modes .* at most 200 DOFs"):
+        solve_modes(K, M, 288)
+    assert solve_modes(K, M, 100).info["method"] == "lanczos", "above the cap a large share stays on Lanczos"
 
 
 def test_superlu_fallback_when_cholmod_is_missing(monkeypatch):

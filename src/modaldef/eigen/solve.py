@@ -4,7 +4,12 @@ Strategy (plain callables): shift-invert with one sparse Cholesky of K - sigma M
 the matrix is positive definite even for free bodies) and a block Lanczos method that applies
 the inverse to many vectors per back-solve (:mod:`modaldef.eigen.lanczos`).  The rigid-body
 subspace of a free body, given by the caller, is kept out of the Krylov basis, so only elastic
-modes appear.  :func:`solve_modes_arpack` is the slower single-vector reference (scipy ``eigsh``).
+modes appear.  When a large share of all the modes is wanted (all of them included: with every
+mode, modal analysis is the linear system exactly), a dense generalized eigensolve (LAPACK, on
+the M-orthogonal complement of the rigid modes) replaces the Lanczos run, whose Krylov basis
+would grow to the whole space (many times slower).  :func:`check_n_modes` is the one check of a
+mode count.  :func:`solve_modes_arpack` is the slower single-vector reference
+(scipy ``eigsh``).
 """
 from __future__ import annotations
 
@@ -20,7 +25,7 @@ import scipy.sparse.linalg as spla
 from threadpoolctl import threadpool_limits
 
 from ..errors import ModaldefWarning, OptionError
-from .lanczos import block_lanczos, relative_residuals
+from .lanczos import CLUSTER_RTOL, block_lanczos, relative_residuals
 
 # Thread pools: CHOLMOD's BLAS (system OpenBLAS) uses both cores for the factor and the
 # back-solves; the BLAS bundled with numpy/scipy is kept to one thread, because its idle
@@ -52,6 +57,18 @@ MAX_REFACTOR = 2
 # Lanczos time, so nested dissection is the default.
 ORDERING = "nesdis"
 ORDERINGS = ("nesdis", "metis", "amd", "colamd", "natural", "default", "best")
+
+# Dense path (method 'auto'): a request for at least DENSE_FRACTION of the available elastic modes
+# is served by one dense generalized eigensolve (LAPACK dsygvd) instead of the Lanczos run, whose
+# Krylov basis then nears the size of the space.  Measured on 2 shared cores, clamped box meshes,
+# all modes dense vs the Lanczos run for some: 288 DOFs 0.04 s vs 0.16 s for 72 modes; 1,080 DOFs
+# 0.54 s vs 0.29 s for 108 modes, 2.6 s for 270, 11.6 s for 540; 3,888 DOFs ~24 s vs 10 s for 388.
+DENSE_FRACTION = 0.25
+# ... on at most this many DOFs: two dense n x n matrices and the dsygvd workspace, ~5 n^2 doubles
+# (9 GB here), and some minutes (all modes, one BLAS thread: 1,080 DOFs 0.54 s, 2,688 DOFs 6.3 s,
+# cubic growth).  Larger meshes keep the Lanczos run; a request for all their modes is refused.
+DENSE_MAX_DOFS = 15_000
+METHODS = ("auto", "lanczos", "dense")
 
 
 @dataclass
@@ -140,6 +157,97 @@ def estimate_shift(K: sp.spmatrix, M: sp.spmatrix) -> float:
     return -1e-4 * float(np.median(d)) if d.size else -1.0
 
 
+def check_n_modes(n_modes, n_dofs: int, n_rigid: int = 0) -> int:
+    """The one check of a requested mode count; returns the maximum, n_dofs - n_rigid.
+
+    n_dofs: the DOFs of the system solved (the free ones, fixed DOFs removed); n_rigid: the
+    rigid-body motions among them (6 per component of a free body), which are not elastic modes.
+    Every elastic mode may be asked for (a dense solve serves them); more is refused with a
+    message that names the maximum.
+    """
+    if isinstance(n_modes, bool) or not isinstance(n_modes, (int, np.integer)):
+        raise OptionError(f"n_modes must be an integer, got {n_modes!r}")
+    if n_modes < 1:
+        raise OptionError(f"n_modes must be at least 1, got {n_modes}")
+    avail = max(int(n_dofs) - int(n_rigid), 0)
+    if n_modes > avail:
+        if n_rigid:
+            have = (f"the free body has only {avail} elastic DOFs ({n_dofs} DOFs less {n_rigid} "
+                    "rigid-body motions)")
+        else:
+            have = f"the mesh has only {avail} free DOFs"
+        raise OptionError(f"asked for {n_modes} modes but {have}: ask for at most {avail} modes "
+                          "or use a finer mesh")
+    return avail
+
+
+def _dense_bytes(n: int) -> float:
+    """Memory of a dense solve on n DOFs: K, M and the dsygvd workspace, ~5 n^2 doubles."""
+    return 40.0 * n * n
+
+
+def _choose_method(method: str, n_modes: int, n: int, r: int) -> str:
+    """'dense' or 'lanczos' for a checked request of n_modes of the n - r elastic modes."""
+    if method not in METHODS:
+        raise OptionError(f"unknown eigensolver method {method!r}; use one of {', '.join(METHODS)}")
+    avail = n - r
+    if method != "auto":
+        return method
+    if n <= DENSE_MAX_DOFS and n_modes >= DENSE_FRACTION * avail:
+        return "dense"
+    if n_modes >= avail:
+        raise OptionError(f"asked for all {avail} modes of a mesh with {n} DOFs: that needs a dense eigensolve, "
+                          f"done on at most {DENSE_MAX_DOFS} DOFs (this one would need "
+                          f"~{_dense_bytes(n) / 1e9:.0f} GB); ask for fewer modes or use a coarser mesh")
+    return "lanczos"
+
+
+def _apply_q(qr: np.ndarray, tau: np.ndarray, C: np.ndarray, side: str, trans: str) -> np.ndarray:
+    """Q C, Q^T C, C Q or C Q^T (side 'L'/'R', trans 'N'/'T') for the Householder Q of
+    scipy.linalg.qr(mode='raw'), without forming Q: O(r n m) for r reflectors."""
+    C = np.asfortranarray(C)
+    lwork = int(sla.lapack.dormqr(side, trans, qr, tau, C, -1)[1][0])
+    out, _, info = sla.lapack.dormqr(side, trans, qr, tau, C, max(lwork, 1), overwrite_c=1)
+    if info != 0:
+        raise RuntimeError(f"LAPACK dormqr failed (info={info})")
+    return out
+
+
+def _solve_dense(K: sp.csr_matrix, M: sp.csr_matrix, n_modes: int, R: np.ndarray | None):
+    """Lowest n_modes eigenpairs of K w = lambda M w by one dense solve (dsygvd), rigid modes out.
+
+    With a rigid basis R (n, r), the problem is restricted to the M-orthogonal complement of R,
+    {x : R^T M x = 0}, spanned by the last n - r columns Q2 of the Householder Q of M R:
+    (Q2^T K Q2) y = lambda (Q2^T M Q2) y, both positive definite, and w = Q2 y.  The vectors are
+    then M-orthonormal and M-orthogonal to R by construction.  Returns (all n - r eigenvalues
+    ascending, W (n, n_modes), driver)."""
+    n = K.shape[0]
+    r = 0 if R is None else R.shape[1]
+    Kd = K.toarray(order="F")
+    Md = M.toarray(order="F")
+    if r:
+        (qr, tau), _ = sla.qr(np.asfortranarray(M @ R), mode="raw")
+        qr = np.asfortranarray(qr)
+        parts = []
+        for A in (Kd, Md):
+            A = _apply_q(qr, tau, A, "L", "T")        # Q^T A
+            A = _apply_q(qr, tau, A, "R", "N")        # Q^T A Q
+            parts.append(np.asfortranarray(A[r:, r:]))
+            del A
+        del Kd, Md
+        Kd, Md = parts
+    lam, Y = sla.eigh(Kd, Md, overwrite_a=True, overwrite_b=True, check_finite=False, driver="gvd")
+    del Kd, Md
+    Y = Y[:, :n_modes]
+    if r:
+        C = np.zeros((n, n_modes), order="F")
+        C[r:] = Y
+        W = _apply_q(qr, tau, C, "L", "N")
+    else:
+        W = Y
+    return lam, np.ascontiguousarray(W), "gvd"
+
+
 def _validate(K, M, n_modes, rigid_basis):
     """Shapes and counts; returns (K, M) as CSR float64 and the M-orthonormal rigid basis or None."""
     if not (sp.issparse(K) and sp.issparse(M)):
@@ -147,8 +255,6 @@ def _validate(K, M, n_modes, rigid_basis):
     n = K.shape[0]
     if K.shape != (n, n) or M.shape != (n, n):
         raise OptionError(f"K and M must be square and of the same shape, got {K.shape} and {M.shape}")
-    if isinstance(n_modes, bool) or not isinstance(n_modes, (int, np.integer)):
-        raise OptionError(f"n_modes must be an integer, got {n_modes!r}")
     K = sp.csr_matrix(K, dtype=np.float64)
     M = sp.csr_matrix(M, dtype=np.float64)
     R = None
@@ -164,21 +270,24 @@ def _validate(K, M, n_modes, rigid_basis):
             raise OptionError(f"rigid_basis columns are linearly dependent (M-Gram eigenvalues {ev[0]:.3g} .. {ev[-1]:.3g})")
         L = np.linalg.cholesky(G)
         R = np.asfortranarray(sla.solve_triangular(L, R.T, lower=True).T)
-    r = 0 if R is None else R.shape[1]
-    if n_modes < 1:
-        raise OptionError(f"n_modes must be at least 1, got {n_modes}")
-    if n_modes >= n - r:
-        extra = f" of which {r} are rigid-body motions" if r else ""
-        raise OptionError(f"asked for {n_modes} modes but the mesh has only {n - r} free DOFs "
-                          f"({n} DOFs{extra}); ask for at most {max(n - r - 1, 0)} modes or refine the mesh")
+    check_n_modes(n_modes, n, 0 if R is None else R.shape[1])
     return K, M, R
 
 
 def solve_modes(K: sp.spmatrix, M: sp.spmatrix, n_modes: int, *, rigid_basis: np.ndarray | None = None,
                 sigma: float | None = None, tol: float = 1e-10, block_size: int | None = None,
-                max_basis: int | None = None, backend: str = "auto",
+                max_basis: int | None = None, backend: str = "auto", method: str = "auto",
                 progress: Callable[[float, str], None] | None = None, seed: int = 0) -> EigenResult:
     """Lowest `n_modes` elastic eigenpairs of K w = lambda M w (K, M: (n, n) sparse SPD/PSD).
+
+    n_modes: 1 .. n - r, all the elastic modes included (r: the columns of rigid_basis).
+    method: 'lanczos' (block shift-invert Lanczos; for nearly all modes its Krylov basis grows
+    to the whole space, and it is then many times slower than the dense solve), 'dense' (one
+    dense generalized eigensolve: n x n dense matrices) or 'auto': dense when n_modes is at
+    least DENSE_FRACTION of the n - r available and n <= DENSE_MAX_DOFS (all modes of a larger
+    mesh are refused), else Lanczos.  The dense path ignores sigma, tol, block_size, max_basis
+    and backend; its info holds method, backend ('lapack'), driver, solve_s, converged,
+    cluster_split and the largest residual.
 
     rigid_basis: (n, r) M-orthonormal basis of the null space of K (free bodies); the returned
     modes are M-orthogonal to it and none of them is rigid.  sigma: shift (below the lowest
@@ -194,8 +303,9 @@ def solve_modes(K: sp.spmatrix, M: sp.spmatrix, n_modes: int, *, rigid_basis: np
     (n_modes,).  Repeated eigenvalues come out as an M-orthonormal basis of the eigenspace: the
     cluster of the last wanted eigenvalue is converged whole (info['n_cluster'] counts it; if it
     extends past n_modes, info['cluster_split'] is True and only n_modes columns are returned).
-    info: backend, sigma (the shift used), factor_s, solve_s (all but factoring), n_backsolves
-    (vectors), n_blocks = iterations (multi-column back-solves), block_size, basis_size,
+    info: method ('lanczos'), backend, sigma (the shift used), factor_s, solve_s (all but
+    factoring), n_backsolves (vectors), n_blocks = iterations (multi-column back-solves),
+    block_size, basis_size,
     n_restarts, n_factorizations (> 1 when sigma was moved), converged, roundoff_limited (some
     residual could not reach tol; it is then within 10x of its round-off level, given in
     residual_floors, which are 0 where not needed), and the Lanczos time split (backsolve_s,
@@ -203,6 +313,24 @@ def solve_modes(K: sp.spmatrix, M: sp.spmatrix, n_modes: int, *, rigid_basis: np
     """
     t_start = time.perf_counter()
     K, M, R = _validate(K, M, n_modes, rigid_basis)
+    r_rigid = 0 if R is None else R.shape[1]
+    if _choose_method(method, n_modes, K.shape[0], r_rigid) == "dense":
+        if progress is not None:
+            progress(0.0, f"dense eigensolve, {K.shape[0] - r_rigid} DOFs")
+        # One BLAS thread, as for the Lanczos products: 1,080 DOFs, all modes, 0.45-0.53 s on one
+        # thread; two took 0.34 s on a quiet 2-core machine but 2.6 s while other work shared it.
+        with threadpool_limits(limits=THREAD_LIMITS):
+            lam_all, W, driver = _solve_dense(K, M, n_modes, R)
+        lam = lam_all[:n_modes]
+        res_d = residuals(K, M, lam, W)
+        # Whether the last wanted eigenvalue's cluster of repeated ones extends past n_modes.
+        split = n_modes < len(lam_all) and lam_all[n_modes] - lam[-1] <= CLUSTER_RTOL * abs(lam_all[n_modes])
+        info = {"method": "dense", "backend": "lapack", "driver": driver, "n_dofs": int(K.shape[0]),
+                "n_rigid": int(r_rigid), "converged": True, "cluster_split": bool(split),
+                "max_residual": float(res_d.max()), "solve_s": time.perf_counter() - t_start}
+        if progress is not None:
+            progress(1.0, f"{n_modes} modes in {info['solve_s']:.1f} s (dense)")
+        return EigenResult(lam, W, res_d, info)
     b = int(block_size or DEFAULT_BLOCK)
     if b < 1:
         raise OptionError(f"block_size must be at least 1, got {block_size}")
@@ -270,7 +398,7 @@ def solve_modes(K: sp.spmatrix, M: sp.spmatrix, n_modes: int, *, rigid_basis: np
     lam, V, r = res.eigenvalues[:n_modes], res.vectors[:, :n_modes], res.residuals[:n_modes]
     info = dict(res.info)
     info.pop("gave_up", None)
-    info.update(totals, iterations=totals["n_blocks"], backend=used, sigma=sigma, factor_s=factor_s,
+    info.update(totals, method="lanczos", iterations=totals["n_blocks"], backend=used, sigma=sigma, factor_s=factor_s,
                 n_factorizations=n_fact,
                 residual_floors=res.floors[:n_modes],
                 solve_s=time.perf_counter() - t_start - factor_s,
@@ -291,6 +419,10 @@ def solve_modes_arpack(K: sp.spmatrix, M: sp.spmatrix, n_modes: int, *, rigid_ba
     t_start = time.perf_counter()
     K, M, R = _validate(K, M, n_modes, rigid_basis)
     n = K.shape[0]
+    avail = n - (0 if R is None else R.shape[1])
+    if n_modes >= avail:
+        raise OptionError(f"the ARPACK reference returns at most {avail - 1} of the {avail} modes; "
+                          "use solve_modes for all of them")
     if sigma is None:
         sigma = estimate_shift(K, M)
     with threadpool_limits(limits=THREAD_LIMITS):
