@@ -114,7 +114,7 @@ def test_active_modes_equal_a_truncated_model():
     assert np.all(a.modal_state()[0][8:] == 0)
     a.n_active_modes = 20                                 # the new modes start at rest
     a.step()
-    assert a.energy() > 0
+    assert a.energies()["elastic"][0] > 0
 
 
 def test_surface_positions_float32_buffer(beam_model):

@@ -202,7 +202,7 @@ def test_parameters_reach_the_simulation(beam, beam_model):
     assert c.mode_frequency_hz(0) == pytest.approx(2 * beam_model.frequencies_hz[0])
     c.set_damping(1e-3, 2.0)
     assert c.sim.sim.damping == (1e-3, 2.0)
-    c.set_active_modes(3)
+    c.set_n_active_modes(3)
     assert c.sim.sim.n_active_modes == 3
     tip = beam_model.render_vertices[tip_vertex(beam_model)]
     c.click(tip + [0, 0, 1], [0, 0, -1])
@@ -211,8 +211,8 @@ def test_parameters_reach_the_simulation(beam, beam_model):
     assert np.all(z[3:] == 0) and np.any(z[:3] != 0)
     c.reset()                                            # parameters survive a reset
     assert c.sim.sim.stiffness_scale == 4.0 and c.sim.sim.n_active_modes == 3
-    for bad in (lambda: c.set_stiffness_scale(0), lambda: c.set_damping(-1, 0), lambda: c.set_active_modes(0),
-                lambda: c.set_active_modes(99), lambda: c.set_time_scale(-1), lambda: c.set_drag_mode("x"),
+    for bad in (lambda: c.set_stiffness_scale(0), lambda: c.set_damping(-1, 0), lambda: c.set_n_active_modes(0),
+                lambda: c.set_n_active_modes(99), lambda: c.set_time_scale(-1), lambda: c.set_drag_mode("x"),
                 lambda: c.set_click_tool("x"), lambda: c.set_poke_strength(-1), lambda: c.set_spring_factor(0),
                 lambda: c.set_explore(True, mode=99)):
         with pytest.raises(OptionError):
@@ -226,7 +226,7 @@ def test_stiffer_rings_faster(beam_model):
         c = ViewerController(beam_model, dt=DT)
         c.set_stiffness_scale(scale)
         c.set_damping(0.0, 0.0)
-        c.set_active_modes(1)
+        c.set_n_active_modes(1)
         v = tip_vertex(beam_model)
         tip = beam_model.render_vertices[v]
         c.drag_start(tip)

@@ -588,6 +588,26 @@ class Simulation:
         x = self._xk
         return 0.5 * (x[1] ** 2 + self._tr.lam * x[0] ** 2)
 
+    def energies(self) -> dict:
+        """The same layout as Scene.energies(), for this one body (arrays of shape (1,)) [J]:
+        "kinetic" of the frame (0: anchored), "elastic" of the modes (strain and deformation
+        kinetic energy; with M-orthonormal modes the physical energy), "potential" of gravity's
+        work on the deformation (0 without gravity)."""
+        pe = 0.0
+        if self._gravity is not None:
+            pe = -float((self._gravity_basis[:self._k] @ self._gravity) @ self.state.x[0, :self._k])
+        return {"kinetic": np.zeros(1), "elastic": np.array([float(self.modal_energy().sum())]),
+                "potential": np.array([pe])}
+
     def energy(self) -> float:
-        """Kinetic + potential energy [J]; with M-orthonormal modes it is the physical energy."""
-        return float(self.modal_energy().sum())
+        """Total mechanical energy [J]: the sum of energies() (the modes' kinetic and strain
+        energy, less gravity's work on the deformation when gravity is on), as Scene.energy()."""
+        e = float(self.modal_energy().sum())
+        if self._gravity is not None:
+            e -= float((self._gravity_basis[:self._k] @ self._gravity) @ self.state.x[0, :self._k])
+        return e
+
+    @property
+    def gravity(self) -> np.ndarray:
+        """(3,) the gravity acceleration in use [m/s^2] (zeros when off)."""
+        return np.zeros(3) if self._gravity is None else self._gravity.copy()

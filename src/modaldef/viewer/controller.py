@@ -149,7 +149,7 @@ class ViewerController:
         self.explore_amplitude = 0.05
         self._stiffness_scale = 1.0
         self._damping = (float(model.damping[0]), float(model.damping[1]))
-        self._active_modes = model.n_modes
+        self._n_active_modes = model.n_modes
         self._gravity = False
         # Interaction state.
         self.pins: dict[int, Pin] = {}
@@ -393,7 +393,7 @@ class ViewerController:
         """Push the parameters that live in the simulation (after a reset)."""
         self.sim.stiffness_scale = self._stiffness_scale
         self.sim.damping = self._damping
-        self.sim.active_modes = self._active_modes
+        self.sim.n_active_modes = self._n_active_modes
         self.sim.gravity = self._gravity
 
     @property
@@ -421,17 +421,17 @@ class ViewerController:
             self.sim.damping = self._damping
 
     @property
-    def active_modes(self) -> int:
-        return self._active_modes
+    def n_active_modes(self) -> int:
+        return self._n_active_modes
 
-    def set_active_modes(self, k: int) -> None:
+    def set_n_active_modes(self, k: int) -> None:
         """Simulate only the k lowest modes (1 <= k <= n_modes)."""
         k = int(k)
         if not 1 <= k <= self.model.n_modes:
             raise OptionError(f"active modes must be in 1..{self.model.n_modes}, got {k}")
         with self.lock:
-            self._active_modes = k
-            self.sim.active_modes = k
+            self._n_active_modes = k
+            self.sim.n_active_modes = k
             self._changed()
 
     def set_time_scale(self, s: float) -> None:
@@ -551,7 +551,7 @@ class ViewerController:
             return {
                 "sim_time": self.sim.time, "steps": self.sim.steps, "dt": self.dt, "paused": self.paused,
                 "time_scale": self.time_scale, "stiffness_scale": self.stiffness_scale,
-                "damping": list(self.damping), "active_modes": self.active_modes, "n_modes": self.model.n_modes,
+                "damping": list(self.damping), "n_active_modes": self.n_active_modes, "n_modes": self.model.n_modes,
                 "gravity": self.gravity, "drag_mode": self.drag_mode, "click_tool": self.click_tool,
                 "n_pins": len(self.pins), "n_drags": len(self.drags), "n_constraints": self.sim.n_constraints,
                 "steps_per_s": st.steps_per_s, "real_time_factor": st.real_time_factor,

@@ -252,7 +252,7 @@ class Viewer(ViserApp):
         h["stiffness"].on_update(lambda e: (c.set_stiffness_scale(10.0 ** h["stiffness"].value), self._refresh_freq()))
         h["alpha_k"].on_update(lambda e: c.set_damping(max(0.0, h["alpha_k"].value), c.damping[1]))
         h["alpha_m"].on_update(lambda e: c.set_damping(c.damping[0], max(0.0, h["alpha_m"].value)))
-        h["modes"].on_update(lambda e: c.set_active_modes(h["modes"].value))
+        h["modes"].on_update(lambda e: c.set_n_active_modes(h["modes"].value))
         h["gravity"].on_update(lambda e: c.set_gravity(h["gravity"].value and c.gravity_available))
         h["surface"].on_update(lambda e: c.set_display(surface=h["surface"].value))
         h["tets"].on_update(lambda e: c.set_display(tets=h["tets"].value))
@@ -274,7 +274,7 @@ class Viewer(ViserApp):
         d = self.controller.describe()
         return (f"steps/s: **{d['steps_per_s']:,.0f}** (dt {d['dt']:g} s, {d['real_time_factor']:.2f}x real time)  \n"
                 f"frames/s: **{d['frames_per_s']:.1f}**, frame time {d['frame_ms']:.2f} ms  \n"
-                f"modes: {d['active_modes']} / {d['n_modes']}  \n"
+                f"modes: {d['n_active_modes']} / {d['n_modes']}  \n"
                 f"constraints: {d['n_constraints']} ({d['n_pins']} pins, {d['n_drags']} drags)  \n"
                 f"modal energy: {d['energy']:.3g} J · t = {d['sim_time']:.2f} s")
 

@@ -74,11 +74,11 @@ class SimAdapter:
         self.sim.damping = value
 
     @property
-    def active_modes(self) -> int:
+    def n_active_modes(self) -> int:
         return self.sim.n_active_modes
 
-    @active_modes.setter
-    def active_modes(self, k: int) -> None:
+    @n_active_modes.setter
+    def n_active_modes(self, k: int) -> None:
         self.sim.n_active_modes = k
 
     @property
