@@ -297,3 +297,59 @@ def test_rejects_bad_parameters():
             bad()
     d = c.describe()
     assert d["n_bodies"] == 1 and d["contacts"] >= 0 and np.isfinite(d["energy"])
+
+
+def test_constraint_drag_holds_the_point_exactly_on_the_gliding_target():
+    c = controller()
+    c.set_drag_mode("constraint")
+    run_for(c, 0.1)
+    hit, g = grab_top(c)
+    target = hit.position + [0.1, 0.0, 0.25]
+    c.drag_to(target)
+    run_for(c, 1.0)
+    # no sag: the point is where the glide put it (after 1 s the glide has reached the pointer)
+    np.testing.assert_allclose(c.point_position(0, g.point), g.applied, atol=1e-9)
+    assert np.linalg.norm(g.applied - target) < 1e-6
+    assert c.scene.min_ground_gap() > 0.1 and c.describe()["drag_mode"] == "constraint"
+    assert c.grab_force()[2] > 0.5 * c.masses[0] * 9.81      # it carries the weight
+    assert c.release() and c.scene.constraints == ()
+    with pytest.raises(OptionError):
+        c.set_drag_mode("magnet")
+
+
+def test_shift_click_pins_a_point_and_clicking_the_pin_removes_it():
+    c = controller(ground=False, position=(0, 0, 0))
+    x = c.scene.body_positions[0]
+    assert c.click([x[0] + 0.05, x[1] + 0.05, 1.0], [0, 0, -1], "shift") == "pin"
+    (pid, p0), = c.frame().pins
+    run_for(c, 0.5)                                        # it hangs from the pin and swings
+    (_, p1), = c.frame().pins
+    np.testing.assert_allclose(p1, p0, atol=1e-12)
+    com = c.scene.body_positions[0]
+    assert com[2] < x[2] - 0.003                           # falling into its swing about the pin ...
+    assert np.linalg.norm(com - p1) == pytest.approx(np.linalg.norm(x - p0), rel=0.05)   # ... on its sphere (the soft box stretches)
+    assert c.remove_pin(pid) and c.frame().pins == [] and not c.remove_pin(pid)
+
+
+def test_an_anchored_body_is_drawn_and_pulled():
+    beam = {"shape": "beam:0.6,0.06,0.06:12", "fix_box": [[-1, -1, -1, 1e-6, 1, 1]], "young": 1e6, "modes": 10,
+            "position": [0, 0, 0.5], "damping": [1e-3, 2.0]}
+    c = SceneController(lambda: modaldef.Scene.from_dict({"dt": 1e-3, "gravity": [0, 0, 0], "body": [beam]}))
+    assert c.describe()["n_anchored"] == 1 and len(c.frame().vertices[0]) > 0
+    x0 = c.scene.body_positions
+    hit = c.pick([0.58, 0.03, 1.0], [0, 0, -1])
+    assert hit is not None and hit.body == 0
+    for mode in ("spring", "constraint"):
+        c.reset()
+        c.set_drag_mode(mode)
+        hit = c.pick([0.58, 0.03, 1.0], [0, 0, -1])
+        g = c.grab(hit, view_direction=[0, 1, 0])
+        c.drag_to(hit.position + [0, 0, 0.05])
+        run_for(c, 0.6)
+        lift = c.point_position(0, g.point)[2] - hit.position[2]
+        if mode == "constraint":
+            assert abs(lift - 0.05) < 1e-6, lift             # exactly where the glide has taken it
+        else:
+            assert 0.02 < lift < 0.1, lift                   # a spring: it follows, ringing about the target
+        np.testing.assert_array_equal(c.scene.body_positions, x0)   # the frame stays put
+        c.release()

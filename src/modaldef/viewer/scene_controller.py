@@ -1,4 +1,5 @@
-"""SceneController: a free-body scene run live, and everything the scene viewer does, without a browser.
+"""SceneController: a scene (free and anchored bodies) run live, and everything the scene viewer
+does, without a browser.
 
 The viser glue (:mod:`modaldef.viewer.scene_server`) only turns events into calls of this object's
 methods, so tests drive grab, drag, throw, poke, pause, step, reset and the real-time clock by
@@ -12,6 +13,9 @@ a plane facing the camera through the grab point by a spring-damper force held o
 (Scene.hold_force), updated before every step.  Its stiffness is the body's mass times
 (2 pi grab_hz)^2, so light and heavy bodies follow alike; it is capped at the body's weight times
 MAX_ACCEL / g.  A release removes the force: the body keeps the velocity it has (a throw).
+In the "constraint" drag mode the grabbed point is instead dragged exactly (Scene.drag: after
+each step it is at the gliding target, to round-off) on free and anchored bodies alike.
+Shift-click (or the pin click tool) pins the clicked surface point where it is (Scene.pin).
 """
 from __future__ import annotations
 
@@ -26,7 +30,7 @@ import numpy as np
 from ..errors import OptionError
 from ..rigid import quaternion as quat
 from ..runtime.points import Points
-from .controller import Stats
+from .controller import DRAG_MODES, PIN_MODIFIER, Stats
 from .picking import SurfacePoint, nearest_surface_point, ray_triangles, vertex_faces
 
 GRAB_HZ = 3.0          # [Hz] natural frequency of a grabbed body on the grab spring
@@ -71,6 +75,7 @@ class Grab:
     applied_vel: np.ndarray = field(default_factory=lambda: np.zeros(3))
     force: np.ndarray = field(default_factory=lambda: np.zeros(3))
     handle: object = None        # the scene's HeldForce of the spring (made at the first step)
+    constraint: object = None    # the scene's drag Constraint in the "constraint" drag mode
 
 
 @dataclass
@@ -82,6 +87,7 @@ class SceneFrame:
     sim_time: float
     serial: int                              # increases whenever the drawn state changed
     generation: int                          # increases on every reset (a new scene)
+    pins: list = field(default_factory=list)  # (pin id, world position (3,)) per pin
 
 
 class SceneController:
@@ -104,6 +110,10 @@ class SceneController:
         self.grab_hz = GRAB_HZ
         self.poke_strength = 1.0
         self.grabs: dict[int, Grab] = {}
+        self.drag_mode = "spring"
+        self.click_tool = "poke"
+        self.pins: dict[int, object] = {}      # pin id -> the scene's Constraint
+        self._next_pin = 0
         self._kicks: list[tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         self._serial = 0
         self.generation = -1
@@ -146,7 +156,9 @@ class SceneController:
         self.center = 0.5 * (lo + hi)
         self.size = float(np.linalg.norm(hi - lo)) or 1.0
         self.grabs.clear()
+        self.pins.clear()
         self._kicks.clear()
+        self.pin_radius = 0.012 * self.size
         self._debt = 0.0
         self._restart_stats()
         self.generation += 1
@@ -274,6 +286,8 @@ class SceneController:
                 return False
             if g.handle is not None:
                 g.handle.release()
+            if g.constraint is not None:
+                g.constraint.release()
             v = self.scene.body_velocities[g.body]
             self._log(f"release body {g.body} at {np.linalg.norm(v):.2f} m/s")
             self._changed()
@@ -295,6 +309,14 @@ class SceneController:
             step = a * (g.target - g.applied)
             g.applied = g.applied + step
             g.applied_vel = step / h
+            if self.drag_mode == "constraint":
+                # exact: the point ends each step at the gliding target
+                if g.constraint is None:
+                    g.constraint = s.drag(g.body, Points.surface([g.point.face], g.point.bary[None]), g.applied)
+                else:
+                    g.constraint.move(g.applied)
+                g.force = g.constraint.force[0]
+                continue
             V = s.vertices(g.body)
             ids = self._faces[g.body][g.point.face]
             p = g.point.bary @ V[ids]
@@ -330,14 +352,65 @@ class SceneController:
             self._changed()
             return j
 
-    def click(self, origin, direction) -> str:
-        """A click along a ray: poke the body it hits ('poke') or nothing ('miss')."""
+    def click(self, origin, direction, modifier: str | None = None) -> str:
+        """A click along a ray: poke the body it hits ('poke'), or pin the hit point with the
+        pin modifier (shift) or the pin click tool ('pin'), or nothing ('miss')."""
         with self.lock:
             hit = self.pick(origin, direction)
             if hit is None:
                 return "miss"
+            if modifier == PIN_MODIFIER or self.click_tool == "pin":
+                self.add_pin(hit)
+                return "pin"
             self.poke(hit, direction)
             return "poke"
+
+    # ---- pins --------------------------------------------------------------------------
+    def add_pin(self, hit: Hit) -> int:
+        """Pin the picked surface point where it is now (a position constraint); returns its id."""
+        with self.lock:
+            c = self.scene.pin(int(hit.body), Points.surface([int(hit.face)], np.asarray(hit.bary, float)[None]))
+            pid = self._next_pin
+            self._next_pin += 1
+            self.pins[pid] = c
+            self._log(f"pin body {hit.body} at {np.round(self.scene.point_positions(hit.body, c.points)[0], 3).tolist()}")
+            self._changed()
+            return pid
+
+    def remove_pin(self, pid: int) -> bool:
+        with self.lock:
+            c = self.pins.pop(pid, None)
+            if c is None:
+                return False
+            c.release()
+            self._changed()
+            return True
+
+    def clear_pins(self) -> None:
+        with self.lock:
+            for pid in list(self.pins):
+                self.remove_pin(pid)
+
+    def set_drag_mode(self, mode: str) -> None:
+        """'spring' (a mass-scaled spring-damper pulls the point) or 'constraint' (it is dragged
+        exactly); a grab in progress switches at the next step."""
+        if mode not in DRAG_MODES:
+            raise OptionError(f"drag mode must be one of {', '.join(DRAG_MODES)}, got {mode!r}")
+        with self.lock:
+            self.drag_mode = mode
+            for g in self.grabs.values():
+                if mode == "spring" and g.constraint is not None:
+                    g.constraint.release()
+                    g.constraint = None
+                if mode == "constraint" and g.handle is not None:
+                    g.handle.release()
+                    g.handle = None
+
+    def set_click_tool(self, tool: str) -> None:
+        if tool not in ("poke", "pin"):
+            raise OptionError(f"click tool must be 'poke' or 'pin', got {tool!r}")
+        with self.lock:
+            self.click_tool = tool
 
     # ---- stepping ----------------------------------------------------------------------
     def _step(self, n: int) -> None:
@@ -490,7 +563,8 @@ class SceneController:
             verts = [self.scene.vertices(b).astype(np.float32) for b in range(self.n_bodies)]
             grabs = [(g.point.position(verts[g.body].astype(np.float64), self._faces[g.body]), g.applied.copy())
                      for g in self.grabs.values()]
-            return SceneFrame(verts, grabs, self.scene.time, self._serial, self.generation)
+            pins = [(pid, self.scene.point_positions(c.body, c.points)[0]) for pid, c in self.pins.items()]
+            return SceneFrame(verts, grabs, self.scene.time, self._serial, self.generation, pins)
 
     def describe(self) -> dict:
         """Parameters and live figures, JSON-ready (the stats panel and tests read it)."""
@@ -503,6 +577,8 @@ class SceneController:
                 "dt": self.dt, "paused": self.paused, "time_scale": self.time_scale,
                 "gravity": self.gravity_on and self.gravity_available,
                 "grab_hz": self.grab_hz, "poke_strength": self.poke_strength, "n_grabs": len(self.grabs),
+                "drag_mode": self.drag_mode, "click_tool": self.click_tool, "n_pins": len(self.pins),
+                "n_anchored": int(np.sum(s.anchored)),
                 "contacts": int(s.contact_count), "steps_per_s": st.steps_per_s,
                 "real_time_factor": st.real_time_factor, "frames_per_s": st.frames_per_s, "frame_ms": st.frame_ms,
                 "kinetic": kin, "elastic": ela, "potential": pot, "energy": kin + ela + pot,

@@ -17,6 +17,7 @@ import warnings
 import numpy as np
 
 from ..errors import ModaldefWarning
+from .controller import DRAG_MODES, PIN_MODIFIER
 from .scene_controller import POKE_SPEED, YIELD, SceneController
 from ..viz.camera import frame_box
 from .serving import ViserApp
@@ -24,6 +25,7 @@ from .serving import ViserApp
 PALETTE = [(235, 150, 90), (90, 150, 235), (120, 200, 110), (230, 200, 80), (200, 110, 200), (90, 200, 200)]
 GROUND_COLOR = (205, 208, 212)
 GRAB_COLOR = (40, 200, 90)
+PIN_COLOR = (220, 30, 60)
 
 
 def body_color(spec_body: dict, b: int) -> tuple[int, int, int]:
@@ -91,6 +93,7 @@ class SceneViewer(ViserApp):
         self.grounds: list = []
         self._grab_nodes: list = []
         self._grab_lines = None
+        self._pin_nodes: dict = {}
         self._sent: list[np.ndarray | None] = []
         self._layout = None
         self._generation = -1
@@ -180,6 +183,10 @@ class SceneViewer(ViserApp):
         def _(event) -> None:
             c.click(event.ray_origin, event.ray_direction)
 
+        @node.on_click(modifier=PIN_MODIFIER)
+        def _(event) -> None:
+            c.click(event.ray_origin, event.ray_direction, PIN_MODIFIER)
+
         @node.on_drag("left")
         async def _(event) -> None:
             # async: runs in order on viser's loop, so a start always precedes its updates.
@@ -227,7 +234,27 @@ class SceneViewer(ViserApp):
                 self._sent[b] = pos
                 self.frames_sent += 1
         self._sync_grabs(frame)
+        self._sync_pins(frame)
         return self.frames_sent > sent
+
+    def _sync_pins(self, frame) -> None:
+        """Pin markers (click one to remove it)."""
+        s, c = self.server, self.controller
+        want = dict(frame.pins)
+        for pid in [p for p in self._pin_nodes if p not in want]:
+            self._pin_nodes.pop(pid).remove()
+        for pid, pos in want.items():
+            if pid not in self._pin_nodes:
+                node = s.scene.add_icosphere(f"/pins/{pid}", radius=c.pin_radius, color=PIN_COLOR,
+                                             position=tuple(float(v) for v in pos))
+
+                def _remove(event, pid=pid) -> None:
+                    c.remove_pin(pid)
+
+                node.on_click(_remove)
+                self._pin_nodes[pid] = node
+            else:
+                self._pin_nodes[pid].position = tuple(float(v) for v in pos)
 
     def _sync_grabs(self, frame) -> None:
         """A marker on each grabbed point, a line to where the spring pulls it."""
@@ -260,7 +287,8 @@ class SceneViewer(ViserApp):
         g.configure_theme(control_width="medium", show_logo=False, show_share_button=False)
         g.main_panel.dock_right()
         g.add_markdown(f"**{self.title}** · {sc.n_bodies} bodies · {len(sc.collision.grounds)} grounds · "
-                       f"dt {c.dt:g} s\n\n**Drag** a body to pull it (let go to throw it); a **click** pokes it.")
+                       f"dt {c.dt:g} s\n\n**Drag** a body to pull it (let go to throw it); a **click** pokes it; "
+                       "**shift-click** pins a point (click a pin to remove it).")
         h = self.gui = {}
         with g.add_folder("Simulation"):
             h["pause"] = g.add_checkbox("Paused", False, hint="stop the simulation clock")
@@ -275,6 +303,12 @@ class SceneViewer(ViserApp):
                                         hint="how fast a grabbed body follows the pointer (mass-scaled spring)")
             h["poke"] = g.add_slider("Poke strength", 0.0, 4.0, 0.1, c.poke_strength,
                                      hint=f"x mass x {POKE_SPEED:g} m/s along the view ray")
+            h["drag_mode"] = g.add_dropdown("Drag", DRAG_MODES, initial_value=c.drag_mode,
+                                            hint="spring: a mass-scaled spring pulls the point; constraint: "
+                                                 "the point follows the pointer exactly")
+            h["click_tool"] = g.add_dropdown("Click", ("poke", "pin"), initial_value=c.click_tool,
+                                             hint="what a plain click does (shift-click always pins)")
+            h["clear_pins"] = g.add_button("Remove all pins")
         with g.add_folder("Stats"):
             h["stats"] = g.add_markdown(self._stats_text())
 
@@ -285,6 +319,9 @@ class SceneViewer(ViserApp):
         h["gravity"].on_update(lambda e: c.set_gravity(h["gravity"].value))
         h["grab_hz"].on_update(lambda e: c.set_grab_stiffness(h["grab_hz"].value))
         h["poke"].on_update(lambda e: c.set_poke_strength(h["poke"].value))
+        h["drag_mode"].on_update(lambda e: c.set_drag_mode(h["drag_mode"].value))
+        h["click_tool"].on_update(lambda e: c.set_click_tool(h["click_tool"].value))
+        h["clear_pins"].on_click(lambda e: c.clear_pins())
 
     def _stats_text(self) -> str:
         d = self.controller.describe()
