@@ -179,3 +179,44 @@ def test_anchored_bodies_refuse_velocities_and_bad_keys_are_named(tmp_path):
     with pytest.raises(OptionError, match="keyframe times must increase"):
         Scene.from_dict({"body": [dict(BEAM)], "drag": [{"body": 0, "point": [0, 0, 0],
                                                           "path": [[0.1, 0, 0, 0], [0.0, 0, 0, 1]]}]})
+
+
+def test_an_anchored_body_under_gravity_moves_as_the_simulation():
+    model = modaldef.precompute("beam:0.6,0.06,0.06:12", fix_box=[(-1, -1, -1, 1e-6, 1, 1)], modes=12,
+                                young=1e6, poisson=0.3, density=1000.0, damping=(1e-3, 2.0))
+    sc = Scene.from_models(model, dt=1e-3, gravity=[0, 0, -9.81], body=[{"position": [1.0, 2.0, 3.0]}])
+    sim = modaldef.Simulation(model, dt=1e-3)
+    sim.set_gravity((0, 0, -9.81))
+    for _ in range(5):
+        sc.step(40)
+        sim.step(40)
+        np.testing.assert_allclose(sc.modal_state(0)[0], sim.modal_state()[0], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(sc.positions(0), sim.positions() + [1.0, 2.0, 3.0], rtol=0, atol=1e-12)
+    e_scene, e_sim = sc.energies(), sim.energies()
+    assert e_scene["elastic"][0] == pytest.approx(e_sim["elastic"][0], rel=1e-12)
+    # gravity's potential: the same work on the deformation (the scene adds the placed rest shape's)
+    rest = -sc.masses[0] * (sc.body_positions[0] @ sc.gravity)
+    assert e_scene["potential"][0] - rest == pytest.approx(e_sim["potential"][0], rel=1e-9)
+
+
+def test_two_anchored_beams_press_on_each_other_without_passing_through():
+    beam = dict(BEAM, shape="beam:0.6,0.06,0.06:12", young=2e6, modes=12)
+    lower = dict(beam, position=[0, 0, 0.5])
+    # the upper beam is clamped at the other end (turned half round z) 5 mm above the lower one
+    upper = dict(beam, position=[0.6, 0.06, 0.5 + 0.06 + 0.005], orientation=[0, 0, 0, 1])
+    sc = Scene.from_dict({"dt": 2e-3, "gravity": [0, 0, 0], "body": [lower, upper]})
+    assert list(sc.anchored) == [True, True]
+    mid = sc.surface_point(1, [0.3, 0.03, 0.565 + 0.06])       # the middle of the upper beam, on top
+    x0 = sc.point_positions(1, mid)[0]
+    h = sc.drag(1, mid, x0)
+    worst = 0.0
+    for i in range(150):
+        h.move(x0 + [0, 0, -0.012 * min(1.0, (i + 1) / 100)])
+        worst = max(worst, sc.step().max_penetration)
+    assert sc.contact_count > 0 and h.error <= 1e-9
+    assert worst <= sc.world.penetration_tolerance, worst
+    # the lower beam is pushed down under the upper one, by what the gap leaves of the drag
+    X = sc.bodies.bodies[0].model.rest_positions
+    near = np.abs(X[:, 0] - 0.3) < 0.05
+    sag = -sc.displacements(0)[near, 2].min()
+    assert 0.004 < sag < 0.009, sag
