@@ -73,7 +73,9 @@ def test_a_dragged_free_body_meets_its_target_and_gains_exactly_the_constraint_i
     impulse = np.zeros(3)
     for i in range(300):
         t = (i + 1) * sc.dt
-        target = x0 + [0.2 * np.sin(2 * np.pi * t), 0.1 * t, 0.05 * t * t]
+        # (a target that starts smoothly: one that jumped in velocity would be approached within
+        # the constraint's max_force, not met at once)
+        target = x0 + [0.2 * (1 - np.cos(2 * np.pi * t)), 0.1 * t * t, 0.05 * t ** 3]
         h.move(target)
         sc.step()
         impulse += h.force[0] * sc.dt
@@ -114,7 +116,7 @@ def test_a_pinned_free_body_swings_below_its_pin_without_gaining_energy():
 def test_a_pinned_anchored_body_and_the_simulation_agree():
     """Pinning a point of an anchored body in a scene is the Simulation's position constraint."""
     model = modaldef.precompute("beam:0.6,0.06,0.06:12", fix_box=[(-1, -1, -1, 1e-6, 1, 1)], modes=12,
-                                young=1e6, poisson=0.3, density=1000.0, damping=(1e-3, 2.0))
+                                young=1e6, poisson=0.3, density=1000.0, damping=(1e-3, 20.0))
     tip = Points.nodes([int(np.argmax(model.rest_positions[:, 0]))])
     sc = Scene.from_models(model, dt=1e-3, gravity=[0, 0, -9.81])
     sim = modaldef.Simulation(model, dt=1e-3)
@@ -122,13 +124,15 @@ def test_a_pinned_anchored_body_and_the_simulation_agree():
     target = model.rest_positions[tip.ids] + [0, 0.01, 0.02]
     a = sc.drag(0, tip, target)
     b = sim.drag(tip, target)
-    sc.step(200)
-    sim.step(200)
+    sc.step(1500)
+    sim.step(1500)
     np.testing.assert_allclose(sc.point_positions(0, tip), target, rtol=0, atol=1e-12)
     np.testing.assert_allclose(sim.point_positions(tip), target, rtol=0, atol=1e-12)
-    # the rest of the beam: both meet the same constraint with forces held over the step
-    np.testing.assert_allclose(sc.positions(0), sim.positions(), rtol=0, atol=2e-3 * 0.02)
-    assert np.all(np.isfinite(a.force)) and a.force.shape == b.force.shape
+    # at rest both hold the same static shape with the same force (the scene also settles the
+    # point's velocity each step, the Simulation meets the position only: they differ on the way)
+    u = sim.displacements()
+    np.testing.assert_allclose(sc.displacements(0), u, rtol=0, atol=1e-6 * np.abs(u).max())
+    np.testing.assert_allclose(a.force, b.force, rtol=1e-5, atol=1e-6 * np.abs(b.force).max())
 
 
 def test_scene_file_pins_drags_and_anchors(tmp_path):
@@ -220,3 +224,26 @@ def test_two_anchored_beams_press_on_each_other_without_passing_through():
     near = np.abs(X[:, 0] - 0.3) < 0.05
     sag = -sc.displacements(0)[near, 2].min()
     assert 0.004 < sag < 0.009, sag
+
+
+def test_a_drag_into_the_ground_is_capped_and_the_contact_holds():
+    """An infeasible target (below the ground) gives a pull of max_force while the contact holds,
+    not an unbounded force; once the target is reachable again the drag is exact again."""
+    sc = Scene.from_dict({"dt": 1e-3, "ground": [{"point": [0, 0, 0]}],
+                          "body": [{"shape": "box:0.2,0.2,0.2:2,2,2", "young": 1e5, "modes": 6,
+                                    "position": [0, 0, 0.1005]}]})
+    p = sc.surface_point(0, [0.05, 0.05, 0.0])
+    x0 = sc.point_positions(0, p)[0]
+    h = sc.drag(0, p, x0)
+    h.max_force = 20.0 * 9.81 * float(sc.masses[0])
+    for i in range(100):
+        h.move(x0 + [0, 0, -0.02 * min(1.0, (i + 1) / 50)])
+        info = sc.step()
+        assert info.max_penetration <= sc.world.penetration_tolerance
+        assert np.all(np.abs(h.force) <= h.max_force * (1 + 1e-9))
+    assert np.all(np.isfinite(sc.body_positions)) and abs(sc.body_positions[0, 2] - 0.1) < 0.02
+    assert h.error > 0.01                                        # it could not get there
+    h.max_force = np.inf
+    h.move(x0 + [0, 0, 0.05])                                    # a reachable target: exact again
+    sc.step(1)
+    assert h.error <= 1e-11                                      # (a 7 cm jump in one step)

@@ -252,13 +252,15 @@ def project_penetrations(bodies, state, contacts, joint_rows, solver, slop: floa
 
 
 def velocity_stage(bodies, state, contacts, joint_rows, friction_model: str, solver,
-                   approach_tol: float, joint_velocity: np.ndarray | None = None, record: dict | None = None):
+                   approach_tol: float, joint_velocity: np.ndarray | None = None, record: dict | None = None,
+                   joint_bounds=None):
     """Impulses at contacts that approach faster than approach_tol [m/s] and at joints (whose rows
     get the relative velocity joint_velocity (n_joint_rows,), default zero: a moving constraint
     target's velocity).
 
     Returns (new state, normal impulses (m,) or None when nothing approached); record: a dict that
-    receives "joint" (n_joint_rows,), the joint rows' impulses [N s]."""
+    receives "joint" (n_joint_rows,), the joint rows' impulses [N s].  joint_bounds: (lower,
+    upper) (n_joint_rows,) [N s] bounds of the joint rows' impulses (default: the rows' own)."""
     from .rows import apply_impulse
 
     nj = 0 if joint_rows is None else len(joint_rows)
@@ -278,10 +280,14 @@ def velocity_stage(bodies, state, contacts, joint_rows, friction_model: str, sol
     lam = np.zeros(len(prob.rows))
     # the parts where something approaches (or with joints), solved in groups of bounded size
     live = [i for i, (nc, _) in enumerate(prob.parts) if np.any(nc >= m) or np.any(v[nc] < -approach_tol)]
+    lower, upper = prob.rows.lower, prob.rows.upper
+    if joint_bounds is not None and nj:
+        lower, upper = lower.copy(), upper.copy()
+        lower[m:m + nj], upper[m:m + nj] = joint_bounds
     for ids in _groups(prob, live, normal_only=True):
         sel, nc, fl, mu = prob.group(ids)
         Ks, vs, k = K.sub(sel), v[sel], len(nc)
-        lam_n, lam_t = _solve(prob.rows.lower[nc], prob.rows.upper[nc], fl, mu, Ks[:k, :k], vs[:k],
+        lam_n, lam_t = _solve(lower[nc], upper[nc], fl, mu, Ks[:k, :k], vs[:k],
                               Ks[k:, k:], vs[k:], Ks[:k, k:], Ks[k:, :k], friction_model, solver)
         lam[sel] = np.concatenate([lam_n, lam_t])
     out = apply_impulse(bodies, state, lin, lam)
@@ -684,14 +690,20 @@ def force_stage(bodies, transitions, state, h: float, ext, contacts, joint_rows,
         # bound is 64 ulps of the largest coordinate of the rows' world points)
         tol = 64.0 * float(np.spacing(max(float(np.max(np.abs(state.position), initial=0.0)),
                                           float(np.max(np.abs(rj.world_b), initial=0.0)), 1e-3)))
+        # (rows at a force bound, a constraint that cannot be met within its max_force against a
+        # contact, are left there: the correction is for the rows that can be met)
+        lo_j, up_j = rows.lower[jr], rows.upper[jr]
         for _ in range(6):
             gen = generalized(bodies, lin, lam, n_modes)
             end = advance(bodies, transitions, start, h, ext[0] + gen[0], ext[1] + gen[1], ext[2] + gen[2],
                           inertial=inertial)
             res = row_values(bodies, end, rj)
-            if np.max(np.abs(res)) < max(tol, 1e-13):
+            inside = (lam[jr] > lo_j) & (lam[jr] < up_j)
+            if np.max(np.abs(res[inside]), initial=0.0) < max(tol, 1e-13):
                 break
-            lam[jr] -= np.linalg.lstsq(Kjj, res, rcond=None)[0]
+            ii = np.nonzero(inside)[0]
+            lam[jr[ii]] = np.clip(lam[jr[ii]] - np.linalg.lstsq(Kjj[np.ix_(ii, ii)], res[ii], rcond=None)[0],
+                                  lo_j[ii], up_j[ii])
         end = None
     if record is not None:
         record["joint"] = lam[prob.n_contacts:nn].copy()
@@ -713,6 +725,17 @@ def settle_equalities(bodies, start, end, rows, held: np.ndarray, h: float, velo
 
     if rows is None or len(rows) == 0:
         return end, np.zeros(0)
+    # rows held at a force bound (a constraint that could not be met within its max_force) are a
+    # capped pull towards their target, not a constraint: they keep their kick and get no
+    # velocity target (which would brake the pull)
+    inside = (held > rows.lower) & (held < rows.upper)
+    if not np.all(inside):
+        out = np.zeros(len(rows))
+        sel = np.nonzero(inside)[0]
+        if len(sel):
+            end, out[sel] = settle_equalities(bodies, start, end, rows.take(sel), held[sel], h,
+                                              None if velocity is None else velocity[sel])
+        return end, out
     lin0 = linearize(bodies, start, rows)
     back = -0.5 * h * held
     mid = apply_impulse(bodies, end, lin0, back)
@@ -724,4 +747,10 @@ def settle_equalities(bodies, start, end, rows, held: np.ndarray, h: float, velo
 
     K = responses(bodies, lin1, [(1.0, 1.0, 1.0)])[0]
     mu = lstsq_min_norm(K, -v, 1e-12)
+    if np.any(np.isfinite(rows.upper)):
+        # the sub-step's whole impulse on a row, h held + back + mu, stays within h times its
+        # bounds (a row held at its bound, a target it cannot reach, is then slowed towards its
+        # target's velocity as far as the bound allows: it is not kicked on at full force, which
+        # would pump energy into the body step after step)
+        mu = np.clip(mu, h * rows.lower - (h * held + back), h * rows.upper - (h * held + back))
     return apply_impulse(bodies, mid, lin1, mu), back + mu

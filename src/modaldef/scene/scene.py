@@ -25,10 +25,11 @@ from ..runtime.constraints import Constraint
 from ..runtime.forces import HeldForce, point_vectors
 from ..runtime.points import Points, as_points
 from .step import World, external_forces, step
-from .targets import PointSet, PositionTargets
+from .targets import PointSet, PositionTargets, reachable_goal
 from .toml import check_scene, read_scene
 
 _MODEL_CACHE: dict = {}
+MAX_FORCE_G = 100.0       # a constraint's default max_force: this many g times its body's mass
 _BLAS: list = []
 
 
@@ -290,18 +291,33 @@ class Scene:
             if acc:
                 loads = self._acceleration_forces(acc, loads)
             pos = [c for c in self._constraints if c.kind == "position"]
+            for c in pos:
+                self._aim(c)
             targets = PositionTargets(pos, self.state.time, t1) if pos else None
             self.state, self._geom, self._raw, self.info = step(self.world, self.state, self._geom, self._raw,
                                                                 loads, targets)
             if targets is not None:
                 for c, sl in targets.slices():
                     c._impulse = self.info.constraint_impulses[sl].reshape(-1, 3)
-                    c._start = c._target.copy()
+                    c._start = c._goal.copy()
+                    c._last_target = c._target.copy()
             vel = [c for c in self._constraints if c.kind == "velocity"]
             if vel:
                 self._velocity_impulses(vel)
             self._once = None
             self.n_steps += 1
+
+    def _aim(self, c: Constraint) -> None:
+        """This step's goal of a position constraint: its target, or the next point of an
+        approach within max_force / mass where the target is out of reach (scene.targets)."""
+        h = self.world.dt
+        target_vel = (c._target - c._last_target) / h
+        if not np.isfinite(c.max_force):
+            c._goal, c._goal_vel = c._target.copy(), target_vel
+            return
+        # half the force budget for the path, half left for gravity, spin and the rest
+        a_max = 0.5 * c.max_force / float(self.bodies.mass[c.body])
+        c._goal, c._goal_vel, _ = reachable_goal(c._start, c._goal_vel, c._target, target_vel, a_max, h)
 
     def _follow_scripts(self, t1: float) -> None:
         for h, path, release in self._scripted:
@@ -527,7 +543,16 @@ class Scene:
                               "(force_points is for Simulation)")
         c = Constraint(self, kind, ps.points, ps.points, target)
         c.body, c._set = ps.body, ps
-        c._start = self._world_points(ps) if kind == "position" else None
+        # the largest force per point and axis [N]: far above any feasible drag, finite so that a
+        # target inside an obstacle gives a capped pull, not forces without bound (scene.targets)
+        c.max_force = MAX_FORCE_G * 9.81 * float(self.bodies.mass[ps.body])
+        if kind == "position":
+            # the point goes from where it is (at rest relative to the frame's own motion) to the
+            # target: _start/_goal the goal at the start and end of the step, _last_target the
+            # target one step ago
+            c._start = self._world_points(ps)
+            c._goal, c._goal_vel = c._start.copy(), self._world_point_velocities(ps)
+            c._last_target = c._target.copy()
         c._impulse = np.zeros((len(ps), 3))
         self._constraints.append(c)
         return c

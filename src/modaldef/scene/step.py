@@ -28,6 +28,7 @@ from ..contact.penalty import penalty_forces
 from ..contact.rows import Rows, contact_rows, row_values
 from ..rigid import quaternion as quat
 from ..rigid.motion import Transitions, advance
+from .targets import impulse_room
 from ..rigid.state import BodySet, State
 
 
@@ -151,6 +152,7 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
                 new, kick = settle_equalities(bodies, state, new, eq, held, h_left, eq_vel)
                 if targets is not None:
                     info.constraint_impulses += (h_left * held + kick)[nj:]
+                    targets.used += (h_left * held + kick)[nj:]
             state, geom, raw = new, None, None
             break
         contacts = cluster_contacts(raw, geom, world.cluster_radius)           # collision: clusters
@@ -160,11 +162,19 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
             state, _ = velocity_stage(bodies, state, contacts, world.joint_rows, world.friction_model,
                                       solver, world.approach_tolerance)        # contact: impulses
         else:
-            # constraint points move with their targets' velocity over the step (joints: zero)
+            # constraint points move with their targets' velocity over the step (joints: zero),
+            # their impulses within h_left max_force; the force stage gets what is left of it
+            targets.bounds = None
+            lo, up = impulse_room(targets)
             state, _ = velocity_stage(bodies, state, contacts, _equalities(world, targets, t_end),
                                       world.friction_model, solver, world.approach_tolerance,
-                                      eq_vel, record)
-            info.constraint_impulses += record.pop("joint")[nj:]
+                                      eq_vel, record, (np.concatenate([np.full(nj, -np.inf), lo]),
+                                                       np.concatenate([np.full(nj, np.inf), up])))
+            kick = record.pop("joint")[nj:]
+            info.constraint_impulses += kick
+            targets.used += kick
+            lo, up = impulse_room(targets)
+            targets.bounds = (np.minimum(lo / h_left, 0.0), np.maximum(up / h_left, 0.0))
         h = h_left
         for grow in range(6):
             swept, rows, touching = None, None, None
@@ -221,6 +231,7 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
                 new, kick = settle_equalities(bodies, start, new, eq, held, h, eq_vel)
                 if targets is not None:
                     info.constraint_impulses += (h * held + kick)[nj:]
+                    targets.used += (h * held + kick)[nj:]
             state, geom, raw = new, geom1, raw1
             h_left -= h
             if h_left <= 1e-12 * world.dt:
@@ -235,6 +246,7 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
             state, kick = settle_equalities(bodies, start, state, eq, held, s * h, eq_vel)
             if targets is not None:
                 info.constraint_impulses += (s * h * held + kick)[nj:]
+                targets.used += (s * h * held + kick)[nj:]
         h_left -= s * h
         geom, raw = None, None
         if h_left <= 1e-12 * world.dt:

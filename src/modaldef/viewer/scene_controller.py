@@ -313,6 +313,9 @@ class SceneController:
                 # exact: the point ends each step at the gliding target
                 if g.constraint is None:
                     g.constraint = s.drag(g.body, Points.surface([g.point.face], g.point.bary[None]), g.applied)
+                    # capped as the spring is: a pointer far away (or inside another body) pulls
+                    # at MAX_ACCEL times the mass instead of yanking the body there in one step
+                    g.constraint.max_force = MAX_ACCEL * m * gnorm / 9.81
                 else:
                     g.constraint.move(g.applied)
                 g.force = g.constraint.force[0]
