@@ -13,6 +13,7 @@ import os
 import numpy as np
 
 from ..collision.detect import Ground, collision_model, detect, geometry
+from ..contact.penalty import penalty_defaults
 from ..contact.rows import Rows
 from ..errors import OptionError
 from ..rigid import quaternion as quat
@@ -100,13 +101,12 @@ class Scene:
         radius = spec["cluster_radius"]
         if radius is None:
             radius = 0.05 * size if max(b.n_render for b in bodies) > 200 else 0.0
-        pd = spec["penalty_damping"]
-        if pd is None:
-            pd = 2.0 * np.sqrt(spec["penalty_stiffness"] * min(b.mass for b in bodies) / 20.0)
+        pk, pd = penalty_defaults(self.bodies, spec["dt"], spec["penalty_stiffness"], spec["penalty_damping"],
+                                  pairs=self.collision.body_pairs and len(bodies) > 1)
         self.world = World(self.bodies, self.collision, self.joint_rows, spec["dt"], np.array(spec["gravity"]),
                            contact=spec["contact"], friction_model=spec["friction_model"], margin=margin,
                            penetration_tolerance=tol, cluster_radius=radius,
-                           penalty_stiffness=spec["penalty_stiffness"], penalty_damping=pd,
+                           penalty_stiffness=pk, penalty_damping=pd,
                            inertial_loads=spec["inertial_loads"], solver=spec["solver"],
                            max_substeps=spec["max_substeps"], transitions=Transitions(self.bodies))
         B = self.bodies.n_bodies

@@ -24,7 +24,7 @@ from ..collision.detect import CollisionModel, cluster_contacts, detect, geometr
 from ..collision.sweep import swept_pairs, travel_bounds
 from ..contact.constraint import force_stage, project_penetrations, velocity_stage
 from ..contact.lcp import get_solver
-from ..contact.penalty import penalty_forces
+from ..contact.penalty import penalty_stage
 from ..contact.rows import Rows, contact_rows, row_values
 from ..rigid.motion import Transitions, advance
 from ..rigid.state import BodySet, State
@@ -105,8 +105,8 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
         last = sub == world.max_substeps - 1
         if world.contact == "penalty":
             pen = raw.take(raw.gap < 0)
-            pf, fn = penalty_forces(bodies, tr, state, pen, h_left, world.penalty_stiffness,
-                                    world.penalty_damping)                     # contact: penalty
+            state, pf, fn = penalty_stage(bodies, tr, state, pen, h_left, world.penalty_stiffness,
+                                          world.penalty_damping, ext)          # contact: penalty
             ext = _add(ext, pf)
             jf, _, _, _ = force_stage(bodies, tr, state, h_left, ext, Contacts.empty(), world.joint_rows,
                                       world.friction_model, solver, world.inertial_loads)   # joints

@@ -19,7 +19,7 @@ except ModuleNotFoundError:  # pragma: no cover - Python 3.10
 TOP = {
     "dt": 0.001, "duration": 2.0, "fps": 60.0, "gravity": [0.0, 0.0, -9.81], "contact": "constraint",
     "friction_model": "clamped", "margin": None, "penetration_tolerance": None, "cluster_radius": None,
-    "penalty_stiffness": 1e5, "penalty_damping": None, "inertial_loads": False, "max_substeps": 16,
+    "penalty_stiffness": None, "penalty_damping": None, "inertial_loads": False, "max_substeps": 16,
     "solver": "daqp", "title": "", "blas_threads": 1,
 }
 TABLES = {"ground", "body", "joint", "camera", "video"}
@@ -139,7 +139,8 @@ def check_scene(raw: dict, base_dir=".", where=None) -> dict:
                           f"got {s['friction_model']!r}")
     for k in ("margin", "penetration_tolerance", "cluster_radius", "penalty_damping"):
         s[k] = _num(s[k], W(k), 0, allow_none=True)
-    s["penalty_stiffness"] = _num(s["penalty_stiffness"], W("penalty_stiffness"), 0, lo_open=True)
+    s["penalty_stiffness"] = _num(s["penalty_stiffness"], W("penalty_stiffness"), 0, lo_open=True,
+                                  allow_none=True)
     s["max_substeps"] = int(_num(s["max_substeps"], W("max_substeps"), 1, integer=True))
     s["blas_threads"] = int(_num(s["blas_threads"], W("blas_threads"), 0, integer=True))
     if not isinstance(s["inertial_loads"], bool):
