@@ -14,14 +14,15 @@ Two stages per (sub)step, both complementarity problems solved as convex QPs (co
   Friction in the force stage: the step's friction is found as one held force against the slip
   at the end of the step (clamped or Coulomb, within mu f_n), and a sticking contact receives it as
   two parts inside its budget: an impulse at the start that stops its slip there and a held rest
-  that keeps the point in place over the step.  Its point then neither moves nor creeps, so its
-  (possibly large) static friction does no work; delivered as one held force, the point would creep
-  by h v0/2 a step and the static friction would pump energy in and out (the mm/s jitter of a body
-  resting under clamped friction).  A sliding contact keeps the held force.  When every loaded
-  contact sticks (rest), normal forces and friction are one QP (`_stick_solve`), polished on its
-  active set and Newton-corrected for the rotation over the step, so the held points stay put to
-  round-off (no creep, no sinking, no work); otherwise normal and friction problems alternate
-  (staggered projections).
+  that keeps the point in place over the step (not where that impulse would make a contact
+  approach: at an impact it can drive a struck corner into the ground through the modes).  Its
+  point then neither moves nor creeps, so its (possibly large) static friction does no work;
+  delivered as one held force, the point would creep by h v0/2 a step and the static friction
+  would pump energy in and out (the mm/s jitter of a body resting under clamped friction).  A
+  sliding contact keeps the held force.  When every loaded contact sticks (rest), normal forces
+  and friction are one QP (`_stick_solve`), polished on its active set and Newton-corrected for
+  the rotation over the step, so the held points stay put to round-off (no creep, no sinking, no
+  work); otherwise normal and friction problems alternate (staggered projections).
 - penetrations: a held contact is held at the depth it has (a force that pushed it out would
   leave the bodies the separating speed of the push: energy from nothing); depths beyond a slop
   are moved out at the start of the step by a position projection of the rigid frames that
@@ -40,6 +41,9 @@ from .lcp import lstsq_min_norm, polish
 
 STAGGER_TOL = 1e-3        # relative change at which the staggered friction iterations stop
 GROUP_ROWS = 48        # rows of independent parts solved together (see _groups)
+# a start friction impulse may make a contact approach by at most PUSH_IN gap_tol over the step
+# (v h / 2; the scene's gap_tol is 1 % of its penetration tolerance: a quarter of it)
+PUSH_IN = 25.0
 from .rows import (PartMatrix, Rows, contact_rows, generalized, linearize, part_index, part_responses, row_values,
                    row_velocities, tangent_basis)
 
@@ -462,6 +466,25 @@ def _stick_solve(Kp, Ki, K1, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_
     return new_n, held, imp
 
 
+def _pushes_in(K1nt, vn, lo, tol: float):
+    """A test of start friction impulses (2m,): whether they would make a contact (a normal row
+    with lower bound 0) approach faster than `tol` [m/s] beyond its approach before them (its
+    start normal velocities vn, K1nt their response to the impulses).  A tangential impulse
+    moves the normals too, through the rotation and, at a soft body's contact, its modes: at an
+    impact the impulse that stops a struck corner's slip can drive the corner into the ground at
+    m/s, and the held normal force, posed on the end of the step only, lets it dip by
+    centimetres inside the step.  Such an impulse is not the sticking friction of a resting
+    contact; the friction is then held over the step instead."""
+    contact = lo == 0.0
+
+    def test(imp):
+        if not np.any(contact) or not np.any(imp):
+            return False
+        after = vn + K1nt @ imp
+        return bool(np.any((after < np.minimum(vn, 0.0) - tol)[contact]))
+    return test
+
+
 def _held(Kp, Kv, Ki, K1, e, v0, vt, dx, lo, up, fric, mu, h, friction_model, solver, gap_tol, iters,
           lam_n=None, stick=True, stagger=True):
     """(normal forces, held friction, start impulses over all rows, the rows held in place or
@@ -477,9 +500,12 @@ def _held(Kp, Kv, Ki, K1, e, v0, vt, dx, lo, up, fric, mu, h, friction_model, so
     lam_t = np.zeros(2 * mf)
     imp_t = np.zeros(2 * mf)
     K1t = K1[nn:, nn:]
+    pushes_in = _pushes_in(K1[:nn, nn:], v0[:nn], lo, 2.0 * PUSH_IN * gap_tol / h)
     v0 = v0[nn:]
     if stick:
         stuck = _stick_solve(Kp, Ki, K1t, e, dx, v0, lo, up, lam_n, fric, mu, h, solver, gap_tol)
+        if stuck is not None and pushes_in(stuck[2]):
+            stuck = None
         if stuck is not None:
             new_n, held, imp = stuck
             loaded = new_n[fric] > 1e-7 * max(float(np.abs(new_n).max(initial=0.0)), 1e-300)
@@ -499,6 +525,8 @@ def _held(Kp, Kv, Ki, K1, e, v0, vt, dx, lo, up, fric, mu, h, friction_model, so
         # ... delivered as an impulse that stops the start slip of the sticking contacts and a
         # held rest that keeps them in place; sliding contacts keep the held force
         new_i, new_t = _split(total, budget, K1t, v0, h)
+        if pushes_in(new_i):
+            new_i, new_t = np.zeros(2 * mf), total
         new_i = fr.no_gain(K1t, v0, new_i, 0.5)
         new_t = fr.no_gain(Kpt, dx + Kptn @ lam_n + Kitt @ new_i, new_t, 1.0)
         new_n = solver(Knn, e + Kpnt @ new_t + Kint @ new_i, lo, up)

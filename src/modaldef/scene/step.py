@@ -132,7 +132,7 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
             geom1 = geometry(bodies, cm, new)                                   # collision at the end
             raw1 = detect(bodies, cm, geom1, world.margin)
             deep = raw1.take(raw1.gap < -world.penetration_tolerance)
-            if sweeping and not last:
+            if sweeping:
                 swept = _swept_crossing(world, state, start, h, total, geom, geom1)   # collision: sweep
                 if swept is not None:
                     break
@@ -158,7 +158,7 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
         # points that were clear at the start and crossed into another body: inside at the end, or
         # at a sample of the swept test (fraction `upto` of the sub-step)
         crossings = [] if swept is None else [swept]
-        if len(deep) and not last:
+        if len(deep):
             if touching is None:
                 rows = contact_rows(deep)
                 touching = row_values(bodies, state, rows) <= world.margin
@@ -177,8 +177,8 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
         state = advance(bodies, tr, start, s * h, *total, inertial=world.inertial_loads)
         h_left -= s * h
         geom, raw = None, None
-        if h_left <= 1e-12 * world.dt:
-            break
+        if h_left <= 1e-12 * world.dt or last:
+            break           # out of sub-steps: the rest of dt is dropped, nothing crosses
     state.time = t_end
     if geom is None:
         geom = geometry(bodies, cm, state)

@@ -19,7 +19,7 @@ except ModuleNotFoundError:  # pragma: no cover - Python 3.10
 TOP = {
     "dt": 0.001, "duration": 2.0, "fps": 60.0, "gravity": [0.0, 0.0, -9.81], "contact": "constraint",
     "friction_model": "clamped", "margin": None, "penetration_tolerance": None, "cluster_radius": None,
-    "penalty_stiffness": None, "penalty_damping": None, "inertial_loads": False, "max_substeps": 16,
+    "penalty_stiffness": None, "penalty_damping": None, "inertial_loads": False, "max_substeps": 64,
     "solver": "daqp", "title": "", "blas_threads": 1,
 }
 TABLES = {"ground", "body", "joint", "camera", "video"}
