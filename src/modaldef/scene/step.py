@@ -24,7 +24,7 @@ from ..collision.detect import CollisionModel, cluster_contacts, detect, geometr
 from ..collision.sweep import swept_pairs, travel_bounds
 from ..contact.constraint import force_stage, project_penetrations, settle_equalities, velocity_stage
 from ..contact.lcp import get_solver
-from ..contact.penalty import penalty_forces
+from ..contact.penalty import penalty_stage
 from ..contact.rows import Rows, contact_rows, row_values
 from ..rigid import quaternion as quat
 from ..rigid.motion import Transitions, advance
@@ -138,8 +138,8 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
         last = sub == world.max_substeps - 1
         if world.contact == "penalty":
             pen = raw.take(raw.gap < 0)
-            pf, fn = penalty_forces(bodies, tr, state, pen, h_left, world.penalty_stiffness,
-                                    world.penalty_damping)                     # contact: penalty
+            state, pf, fn = penalty_stage(bodies, tr, state, pen, h_left, world.penalty_stiffness,
+                                          world.penalty_damping, ext)          # contact: penalty
             ext = _add(ext, pf)
             jf, _, _, _ = force_stage(bodies, tr, state, h_left, ext, Contacts.empty(),
                                       _equalities(world, targets, t_end), world.friction_model, solver,
@@ -190,7 +190,7 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
             geom1 = geometry(bodies, cm, new)                                   # collision at the end
             raw1 = detect(bodies, cm, geom1, world.margin)
             deep = raw1.take(raw1.gap < -world.penetration_tolerance)
-            if sweeping and not last:
+            if sweeping:
                 swept = _swept_crossing(world, state, start, h, total, geom, geom1)   # collision: sweep
                 if swept is not None:
                     break
@@ -220,7 +220,7 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
         # points that were clear at the start and crossed into another body: inside at the end, or
         # at a sample of the swept test (fraction `upto` of the sub-step)
         crossings = [] if swept is None else [swept]
-        if len(deep) and not last:
+        if len(deep):
             if touching is None:
                 rows = contact_rows(deep)
                 touching = row_values(bodies, state, rows) <= world.margin
@@ -249,8 +249,8 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
                 targets.used += (s * h * held + kick)[nj:]
         h_left -= s * h
         geom, raw = None, None
-        if h_left <= 1e-12 * world.dt:
-            break
+        if h_left <= 1e-12 * world.dt or last:
+            break           # out of sub-steps: the rest of dt is dropped, nothing crosses
     state.time = t_end
     if geom is None:
         geom = geometry(bodies, cm, state)
