@@ -19,7 +19,9 @@ test: $(STAMP)
 	$(BIN)/python -m pytest -q tests
 
 bench: $(STAMP)
-	$(BIN)/python benchmarks/run.py
+	$(BIN)/python benchmarks/bench_runtime.py
+	$(BIN)/python benchmarks/bench_scene.py
+	$(BIN)/python benchmarks/physics_figures.py --readme
 
 clean:
 	rm -rf $(VENV) build *.egg-info src/*.egg-info
