@@ -49,8 +49,8 @@ def _impact(sc, steps=30):
         deepest = max(deepest, info.max_penetration, -sc.min_ground_gap())
         E = _energy(sc)
         rise, lowest = max(rise, E - lowest), min(lowest, E)
-        up = max(up, float(sc.velocities[0, 2]))
-        low = min(low, float(sc.positions[0, 2]))
+        up = max(up, float(sc.body_velocities[0, 2]))
+        low = min(low, float(sc.body_positions[0, 2]))
     return deepest, rise, up, low
 
 
@@ -66,7 +66,7 @@ def test_soft_box_thrown_at_the_ground_stays_out_of_it(orientation, max_substeps
     assert deepest <= 2 * tol, deepest / tol
     assert rise <= 1e-9 * 0.5 * sc.masses[0] * SPEED ** 2, rise        # never gains energy
     assert 0.0 < up < SPEED, up                                       # bounced, slower than it came
-    assert low > 0.0 and sc.positions[0, 2] > 0.1 and sc.velocities[0, 2] > 0   # no tunnelling
+    assert low > 0.0 and sc.body_positions[0, 2] > 0.1 and sc.body_velocities[0, 2] > 0   # no tunnelling
 
 
 def test_start_friction_impulse_does_not_drive_the_struck_corner_into_the_ground(monkeypatch):

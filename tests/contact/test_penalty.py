@@ -28,8 +28,8 @@ def test_dropped_soft_box_comes_to_rest_with_the_default_penalty():
     # the box of the constraint test resting flat on its face: its rest height
     ref = _soft_box("constraint", [0, 0, 0.1001])
     ref.step(500)
-    rest_z = float(ref.positions[0, 2])
-    assert np.linalg.norm(ref.velocities[0]) < 1e-4
+    rest_z = float(ref.body_positions[0, 2])
+    assert np.linalg.norm(ref.body_velocities[0]) < 1e-4
 
     sc = _soft_box("penalty", [0, 0, 0.4], orientation=(0.96, 0.2, 0.1, 0.0))
     sc.step(2000)                                      # fall, bounce, rock, settle
@@ -38,8 +38,8 @@ def test_dropped_soft_box_comes_to_rest_with_the_default_penalty():
     for _ in range(1000):                              # the third second
         sc.step()
         verts = sc.vertices(0)
-        z.append(sc.positions[0, 2])
-        v_com.append(np.linalg.norm(sc.velocities[0]))
+        z.append(sc.body_positions[0, 2])
+        v_com.append(np.linalg.norm(sc.body_velocities[0]))
         v_vert.append(np.linalg.norm(verts - prev, axis=1).max() / DT)
         prev = verts
     z = np.array(z)
