@@ -381,6 +381,7 @@ class SceneController:
             return pid
 
     def remove_pin(self, pid: int) -> bool:
+        """Release pin `pid`; False when there is none."""
         with self.lock:
             c = self.pins.pop(pid, None)
             if c is None:
@@ -390,6 +391,7 @@ class SceneController:
             return True
 
     def clear_pins(self) -> None:
+        """Remove every pin."""
         with self.lock:
             for pid in list(self.pins):
                 self.remove_pin(pid)

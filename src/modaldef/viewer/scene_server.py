@@ -25,7 +25,6 @@ from .serving import ViserApp
 PALETTE = [(235, 150, 90), (90, 150, 235), (120, 200, 110), (230, 200, 80), (200, 110, 200), (90, 200, 200)]
 GROUND_COLOR = (205, 208, 212)
 GRAB_COLOR = (40, 200, 90)
-PIN_COLOR = (220, 30, 60)
 
 
 def body_color(spec_body: dict, b: int) -> tuple[int, int, int]:
@@ -234,51 +233,8 @@ class SceneViewer(ViserApp):
                 self._sent[b] = pos
                 self.frames_sent += 1
         self._sync_grabs(frame)
-        self._sync_pins(frame)
+        self._sync_pin_markers(frame.pins)
         return self.frames_sent > sent
-
-    def _sync_pins(self, frame) -> None:
-        """Pin markers (click one to remove it)."""
-        s, c = self.server, self.controller
-        want = dict(frame.pins)
-        for pid in [p for p in self._pin_nodes if p not in want]:
-            self._pin_nodes.pop(pid).remove()
-        for pid, pos in want.items():
-            if pid not in self._pin_nodes:
-                node = s.scene.add_icosphere(f"/pins/{pid}", radius=c.pin_radius, color=PIN_COLOR,
-                                             position=tuple(float(v) for v in pos))
-
-                def _remove(event, pid=pid) -> None:
-                    c.remove_pin(pid)
-
-                node.on_click(_remove)
-                self._pin_nodes[pid] = node
-            else:
-                self._pin_nodes[pid].position = tuple(float(v) for v in pos)
-
-    def _sync_grabs(self, frame) -> None:
-        """A marker on each grabbed point, a line to where the spring pulls it."""
-        s, c = self.server, self.controller
-        r = 0.015 * c.size
-        while len(self._grab_nodes) > len(frame.grabs):
-            self._grab_nodes.pop().remove()
-        for i, (p, _) in enumerate(frame.grabs):
-            if i == len(self._grab_nodes):
-                self._grab_nodes.append(s.scene.add_icosphere(f"/grab/{i}", radius=r, color=GRAB_COLOR,
-                                                              position=tuple(map(float, p))))
-            else:
-                self._grab_nodes[i].position = tuple(float(v) for v in p)
-        if frame.grabs:
-            seg = np.array([[p, t] for p, t in frame.grabs], np.float32)
-            if self._grab_lines is None:
-                self._grab_lines = s.scene.add_line_segments("/grab/lines", seg, colors=GRAB_COLOR, thickness=2.0,
-                                                             thickness_units="screen")
-            else:
-                self._grab_lines.points = seg
-                if not self._grab_lines.visible:
-                    self._grab_lines.visible = True
-        elif self._grab_lines is not None and self._grab_lines.visible:
-            self._grab_lines.visible = False
 
     # ---- GUI ---------------------------------------------------------------------------
     def _build_gui(self) -> None:

@@ -22,7 +22,6 @@ from .serving import ViserApp
 
 SURFACE_COLOR = (235, 150, 90)
 TET_COLOR = (40, 90, 160)
-PIN_COLOR = (220, 30, 60)
 TARGET_COLOR = (40, 200, 90)
 
 
@@ -172,19 +171,7 @@ class Viewer(ViserApp):
     def _sync_pins(self, frame) -> None:
         """Pin markers (click one to remove it) and drag-target markers."""
         s, c = self.server, self.controller
-        want = {pid: pos for pid, pos in frame.pins}
-        for pid in [p for p in self._pin_nodes if p not in want]:
-            self._pin_nodes.pop(pid).remove()
-        for pid, pos in want.items():
-            if pid not in self._pin_nodes:
-                node = s.scene.add_icosphere(f"/pins/{pid}", radius=c.pin_radius, color=PIN_COLOR,
-                                             position=tuple(float(v) for v in pos))
-
-                def _remove(event, pid=pid) -> None:
-                    c.remove_pin(pid)
-
-                node.on_click(_remove)
-                self._pin_nodes[pid] = node
+        self._sync_pin_markers(frame.pins)
         while len(self._target_nodes) > len(frame.drag_targets):
             self._target_nodes.pop().remove()
         for i, tgt in enumerate(frame.drag_targets):

@@ -28,10 +28,33 @@ def _import_viser():
     return viser
 
 
+PIN_COLOR = (220, 30, 60)
+
+
 class ViserApp:
     """Lifecycle of a viewer: start() / stop() / a `with` block / serve_forever(), and its url."""
 
     thread_prefix = "modaldef"
+
+    def _sync_pin_markers(self, pins) -> None:
+        """Pin markers at [(pin id, position (3,))] (click one to remove it: the controller's
+        remove_pin); kept in self._pin_nodes."""
+        s, c = self.server, self.controller
+        want = dict(pins)
+        for pid in [p for p in self._pin_nodes if p not in want]:
+            self._pin_nodes.pop(pid).remove()
+        for pid, pos in want.items():
+            if pid not in self._pin_nodes:
+                node = s.scene.add_icosphere(f"/pins/{pid}", radius=c.pin_radius, color=PIN_COLOR,
+                                             position=tuple(float(v) for v in pos))
+
+                def _remove(event, pid=pid) -> None:
+                    c.remove_pin(pid)
+
+                node.on_click(_remove)
+                self._pin_nodes[pid] = node
+            else:
+                self._pin_nodes[pid].position = tuple(float(v) for v in pos)
 
     def _init_serving(self, host: str, port: int, fps: float) -> None:
         if not (fps > 0 and math.isfinite(fps)):
