@@ -27,7 +27,7 @@ HALF = (0.30, 0.135, 0.149)        # the blob's half extents (x, y, below the ce
 
 
 def _scene(n_bodies: int, contact: str, phase: str, threads: int = 1):
-    from modaldef.scene import Scene
+    from modaldef.runtime import Scene
 
     side = int(np.ceil(np.sqrt(n_bodies)))
     bodies = []

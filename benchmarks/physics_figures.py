@@ -33,7 +33,7 @@ from modaldef.rigid import (
     make_body,
     make_body_set,
 )
-from modaldef.scene import Scene
+from modaldef.runtime import Scene
 from tests.contact.helpers import box, scene
 from tests.contact.test_joints import hanging_chain, worst_joint_error   # the joint test's scene and measure
 

@@ -19,7 +19,7 @@ def main(argv=None) -> dict:
     p.add_argument("--duration", type=float, default=None)
     p.add_argument("-o", "--output", default=None, help=".npz or .mp4")
     a = p.parse_args(argv)
-    from modaldef.scene import Scene
+    from modaldef.runtime import Scene
 
     scene = Scene.from_toml(HERE / a.name / "scene.toml")
     rec = scene.run(duration=a.duration)

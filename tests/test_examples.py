@@ -57,7 +57,7 @@ def _diving_board(rec):
 def _pulled_chain(rec):
     # the drag holds the last link's bottom on its path (to round-off at every step end; at its
     # end, t >= 1 s, on the last keyframe) while the joints hold the links together
-    from modaldef.scene import Scene
+    from modaldef.runtime import Scene
 
     sc = Scene.from_toml(EXAMPLES / "05_pulled_chain" / "scene.toml")
     drag = sc.constraints[0]

@@ -13,7 +13,7 @@ __version__ = "0.1.0"
 
 from .errors import MeshError, ModaldefError, ModaldefWarning, ModelFileError, OptionError
 from .model import FORMAT_VERSION, ModalModel, load
-from .scene import Scene
+from .runtime.scene import Scene
 from .runtime.points import Points
 from .runtime.simulation import Simulation
 

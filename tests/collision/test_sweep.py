@@ -14,7 +14,7 @@ from modaldef.collision.detect import geometry
 from modaldef.collision.sweep import thickness, travel_bounds
 from modaldef.rigid import quaternion as quat
 from modaldef.rigid.motion import advance
-from modaldef.scene import Scene
+from modaldef.runtime import Scene
 
 from ..contact.helpers import box, scene
 

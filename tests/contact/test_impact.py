@@ -19,11 +19,11 @@ import importlib
 import numpy as np
 import pytest
 
-from modaldef.scene import Scene
+from modaldef.runtime import Scene
 
 from .helpers import scene
 
-STEP = importlib.import_module("modaldef.scene.step")
+STEP = importlib.import_module("modaldef.runtime.step")
 SPEED = 40.0
 DT = 1e-2
 

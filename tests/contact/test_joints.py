@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from modaldef.rigid.motion import world_points
-from modaldef.scene import Scene
+from modaldef.runtime import Scene
 
 from .helpers import box, scene
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from modaldef.scene import Scene
+from modaldef.runtime import Scene
 
 from .helpers import box, scene
 

@@ -8,7 +8,7 @@ import numpy as np
 
 from modaldef.contact.constraint import problem
 from modaldef.contact.rows import PartMatrix, linearize, part_responses, responses
-from modaldef.scene import Scene
+from modaldef.runtime import Scene
 
 from .helpers import box, scene
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from modaldef.contact.penalty import FREQ_DT, penalty_defaults, support_compliance
-from modaldef.scene import Scene
+from modaldef.runtime import Scene
 
 from .helpers import scene
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from modaldef.scene import Scene
+from modaldef.runtime import Scene
 
 from .helpers import box, scene
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 import modaldef.contact.constraint as constraint
-from modaldef.scene import Scene
+from modaldef.runtime import Scene
 
 BLOB = dict(shape="blob:0.3:3", embed=True, lattice=6, modes=12, young=2e5, poisson=0.4, density=1000,
             damping=[1e-3, 2.0], friction=0.5)

@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 
 from modaldef.rigid import quaternion as quat
-from modaldef.scene import Scene
+from modaldef.runtime import Scene
 
 from .helpers import box, scene
 
@@ -41,7 +41,7 @@ CUBE = "box:0.04,0.04,0.04:2,2,2"       # 4 cm
 # not a tunnelling.)
 CUBE_MODES = 5
 DT = 1e-3
-STEP = sys.modules["modaldef.scene.step"]
+STEP = sys.modules["modaldef.runtime.step"]
 
 
 def _plates(speed, swept=True):

@@ -22,7 +22,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 
 def run(args) -> int:
-    from ..scene import Scene
+    from ..runtime.scene import Scene
 
     out = Path(args.output)
     if out.suffix.lower() not in (".npz", ".mp4"):

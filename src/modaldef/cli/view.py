@@ -137,7 +137,7 @@ def _precompute_options_given(args) -> list[str]:
 
 def serve_scene(source: str, args) -> int:
     """Run the scene file `source` live in the browser until Ctrl-C (or --duration); prints the URL."""
-    from ..scene.toml import read_scene
+    from ..runtime.scenefile import read_scene
     from ..viewer.scene_controller import SceneController
     from ..viewer.scene_server import SceneViewer
 

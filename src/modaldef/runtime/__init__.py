@@ -1,9 +1,17 @@
-"""Runtime (paper 3.3, 3.4.1): the modal model in motion.
+"""Runtime (paper 3.3, 3.4): everything that moves, in one package.
 
-Stages, in the order :meth:`Simulation.step` chains them: ``forces`` (point forces, impulses,
-held loads, gravity) -> ``constraints`` (manipulation constraints, exact discrete form) ->
-``oscillators`` (exact per-mode transitions) -> bookkeeping and output in ``simulation``.
-``points`` names where forces act and constraints hold.
+- ``scene``: :class:`Scene`, the one world: free and anchored bodies, grounds, joints, loads and
+  manipulation constraints; ``step`` is the one step function that chains the stages of the
+  other packages for it: forces -> collision (``modaldef.collision``) -> contact, joints and
+  position constraints (``modaldef.contact``, ``targets``) -> oscillators and rigid motion
+  (``oscillators``, ``modaldef.rigid``) -> back-ups to the time of first contact;
+  ``scenefile`` reads and checks scene files (TOML).
+- ``simulation``: :class:`Simulation`, the one-anchored-body case as a fast path (one step in
+  microseconds): forces -> constraints (``constraints``: the exact discrete manipulation
+  constraints through the low-rank modal factor) -> oscillators -> bookkeeping, with the
+  Scene's vocabulary and handles.
+- ``points`` names where forces act and constraints hold; ``forces`` the held-force handle and
+  the modal loads of point forces and gravity.
 """
 from __future__ import annotations
 
@@ -11,7 +19,10 @@ from .constraints import Constraint, ConstraintReport
 from .forces import HeldForce
 from .oscillators import Transition, advance, modal_energy, trajectory, transition
 from .points import Points
+from .scene import Scene
 from .simulation import ModalState, Simulation, Snapshot
+from .step import StepInfo, World, step
 
-__all__ = ["Simulation", "Points", "Constraint", "ConstraintReport", "HeldForce", "ModalState", "Snapshot",
-           "Transition", "transition", "advance", "trajectory", "modal_energy"]
+__all__ = ["Scene", "Simulation", "Points", "Constraint", "ConstraintReport", "HeldForce", "ModalState",
+           "Snapshot", "Transition", "transition", "advance", "trajectory", "modal_energy", "World", "StepInfo",
+           "step"]

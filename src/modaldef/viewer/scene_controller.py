@@ -127,8 +127,8 @@ class SceneController:
     def from_toml(cls, path, dt: float | None = None, **kw) -> "SceneController":
         """A controller over the scene file `path`; `dt` [s] overrides the file's step.  reset()
         reads the file again (edits show up)."""
-        from ..scene import Scene
-        from ..scene.toml import read_scene
+        from ..runtime.scene import Scene
+        from ..runtime.scenefile import read_scene
 
         if dt is not None and not (dt > 0 and math.isfinite(dt)):
             raise OptionError(f"--dt must be a positive number of seconds, got {dt}")

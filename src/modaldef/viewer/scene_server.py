@@ -236,6 +236,30 @@ class SceneViewer(ViserApp):
         self._sync_pin_markers(frame.pins)
         return self.frames_sent > sent
 
+    def _sync_grabs(self, frame) -> None:
+        """A marker on each grabbed point, a line to where the spring pulls it."""
+        s, c = self.server, self.controller
+        r = 0.015 * c.size
+        while len(self._grab_nodes) > len(frame.grabs):
+            self._grab_nodes.pop().remove()
+        for i, (p, _) in enumerate(frame.grabs):
+            if i == len(self._grab_nodes):
+                self._grab_nodes.append(s.scene.add_icosphere(f"/grab/{i}", radius=r, color=GRAB_COLOR,
+                                                              position=tuple(map(float, p))))
+            else:
+                self._grab_nodes[i].position = tuple(float(v) for v in p)
+        if frame.grabs:
+            seg = np.array([[p, t] for p, t in frame.grabs], np.float32)
+            if self._grab_lines is None:
+                self._grab_lines = s.scene.add_line_segments("/grab/lines", seg, colors=GRAB_COLOR, thickness=2.0,
+                                                             thickness_units="screen")
+            else:
+                self._grab_lines.points = seg
+                if not self._grab_lines.visible:
+                    self._grab_lines.visible = True
+        elif self._grab_lines is not None and self._grab_lines.visible:
+            self._grab_lines.visible = False
+
     # ---- GUI ---------------------------------------------------------------------------
     def _build_gui(self) -> None:
         g, c = self.server.gui, self.controller

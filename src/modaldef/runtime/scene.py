@@ -1,6 +1,6 @@
 """Scene: the one world.  Free and anchored bodies, grounds, joints, loads and manipulation
 constraints, from a TOML file, a dict or in-memory models, stepped by one step function
-(:func:`modaldef.scene.step.step`).
+(:func:`modaldef.runtime.step.step`).
 
 >>> scene = Scene.from_toml("examples/01_drop/scene.toml")      # doctest: +SKIP
 >>> scene.step(100)                                              # doctest: +SKIP
@@ -22,12 +22,12 @@ from ..contact.rows import apply_impulse, linearize, responses, row_velocities
 from ..rigid.body import make_body
 from ..rigid.motion import Transitions, advance, kinetic_energy, modal_energy
 from ..rigid.state import make_body_set
-from ..runtime.constraints import Constraint
-from ..runtime.forces import HeldForce, point_vectors
-from ..runtime.points import Points, as_points
+from .constraints import Constraint
+from .forces import HeldForce, point_vectors
+from .points import Points, as_points
 from .step import World, external_forces, step
 from .targets import PointSet, PositionTargets, reachable_goal
-from .toml import check_scene, read_scene
+from .scenefile import check_scene, read_scene
 
 _MODEL_CACHE: dict = {}
 MAX_FORCE_G = 100.0       # a constraint's default max_force: this many g times its body's mass
@@ -71,7 +71,7 @@ def _model_for(b: dict):
 
 class Scene:
     """The one world: free and anchored bodies, grounds, joints, loads and manipulation
-    constraints, stepped by :func:`modaldef.scene.step.step`.
+    constraints, stepped by :func:`modaldef.runtime.step.step`.
 
     Build it with :meth:`from_toml`, :meth:`from_dict` (the TOML layout; a body's ``model`` may be
     a :class:`~modaldef.model.ModalModel` as well as a file) or :meth:`from_models`.  A body is
@@ -233,7 +233,7 @@ class Scene:
     def dt(self, value) -> None:
         import dataclasses
 
-        from ..runtime.simulation import _check_dt
+        from .simulation import _check_dt
 
         self.world = dataclasses.replace(self.world, dt=_check_dt(value))
 
@@ -309,7 +309,7 @@ class Scene:
 
     def _aim(self, c: Constraint) -> None:
         """This step's goal of a position constraint: its target, or the next point of an
-        approach within max_force / mass where the target is out of reach (scene.targets)."""
+        approach within max_force / mass where the target is out of reach (runtime.targets)."""
         h = self.world.dt
         target_vel = (c._target - c._last_target) / h
         if not np.isfinite(c.max_force):
@@ -522,7 +522,7 @@ class Scene:
 
     def constrain_acceleration(self, body: int, points, accelerations, force_points=None) -> Constraint:
         """Make the points' world accelerations (k, 3) [m/s^2] equal the targets at the end of each
-        step, by a force held over it (with that step's other held loads; see scene.targets)."""
+        step, by a force held over it (with that step's other held loads; see runtime.targets)."""
         ps = self._point_set(body, points)
         return self._add_constraint("acceleration", ps, force_points,
                                     point_vectors(accelerations, len(ps), "accelerations"))
@@ -544,7 +544,7 @@ class Scene:
         c = Constraint(self, kind, ps.points, ps.points, target)
         c.body, c._set = ps.body, ps
         # the largest force per point and axis [N]: far above any feasible drag, finite so that a
-        # target inside an obstacle gives a capped pull, not forces without bound (scene.targets)
+        # target inside an obstacle gives a capped pull, not forces without bound (runtime.targets)
         c.max_force = MAX_FORCE_G * 9.81 * float(self.bodies.mass[ps.body])
         if kind == "position":
             # the point goes from where it is (at rest relative to the frame's own motion) to the

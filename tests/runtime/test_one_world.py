@@ -8,7 +8,7 @@ import scipy.sparse.linalg as spla
 
 import modaldef
 from modaldef import OptionError, Points
-from modaldef.scene import Scene
+from modaldef.runtime import Scene
 
 BEAM = {"shape": "beam:0.6,0.06,0.06:20", "fix_box": [[-1, -1, -1, 1e-6, 1, 1]], "young": 5e7,
         "poisson": 0.3, "density": 1000.0, "modes": 20, "damping": [1e-4, 40.0], "position": [0, 0, 0.5]}

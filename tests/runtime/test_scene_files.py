@@ -6,7 +6,7 @@ import pytest
 
 from modaldef.cli.main import main
 from modaldef.errors import ModaldefError, OptionError
-from modaldef.scene import Scene
+from modaldef.runtime import Scene
 
 GOOD = """
 dt = 0.001

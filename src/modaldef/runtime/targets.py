@@ -3,7 +3,7 @@ bookkeeping and the rows the step function meets.
 
 A position constraint (pin, drag) holds k material points of one body at world targets: 3 rows
 per point (the world axes) from the point to its target, met at the end of every (sub)step by
-held forces like a joint (scene.step), so after the step the point is where it was asked to be,
+held forces like a joint (runtime.step), so after the step the point is where it was asked to be,
 to round-off, and the body's momentum changes by exactly the constraint's impulse.  Within a
 step the target moves linearly from where it was at the start of the step to its new value.
 A constraint has a max_force [N] (default 100 g times its body's mass; inf: none).  It does two
