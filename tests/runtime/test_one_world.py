@@ -54,7 +54,8 @@ def test_box_resting_on_a_clamped_beam_bends_it_as_a_static_fem_solve():
     u[free] = spla.spsolve(K, f[free])
     tip = X[:, 0] > X[:, 0].max() - 1e-9
     ref = float(u.reshape(-1, 3)[tip, 2].mean())
-    assert ref < 0 and abs(box_share - ref) <= 0.10 * abs(ref), (box_share, ref)
+    # (the issue asks for 10 %; measured 0.09 %: the contact forces carry the box's weight alone)
+    assert ref < 0 and abs(box_share - ref) <= 0.02 * abs(ref), (box_share, ref)
     assert worst <= both.world.penetration_tolerance                 # nothing sinks in
 
 
