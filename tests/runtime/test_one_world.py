@@ -248,3 +248,41 @@ def test_a_drag_into_the_ground_is_capped_and_the_contact_holds():
     h.move(x0 + [0, 0, 0.05])                                    # a reachable target: exact again
     sc.step(1)
     assert h.error <= 1e-11                                      # (a 7 cm jump in one step)
+
+
+def test_velocity_and_acceleration_constraints_on_a_free_body():
+    sc = _free_box(gravity=(0, 0, -9.81))
+    p = sc.surface_point(0, [0.1, 0.05, 1.05])
+    h = sc.constrain_velocity(0, p, [0.5, 0.0, 0.2])
+    m = float(sc.masses[0])
+    impulse = np.zeros(3)
+    for _ in range(100):
+        sc.step()
+        impulse += h.force[0] * sc.dt
+        np.testing.assert_allclose(sc.point_velocities(0, p)[0], [0.5, 0.0, 0.2], rtol=0, atol=1e-14)
+    # momentum: gravity's impulse plus the constraint's, exactly
+    np.testing.assert_allclose(m * sc.body_velocities[0], impulse + m * np.array([0, 0, -9.81]) * sc.time,
+                               rtol=0, atol=1e-12)
+    h.release()
+    a = sc.constrain_acceleration(0, p, [1.0, 0.0, 0.0])
+    for _ in range(100):
+        sc.step()
+        assert a.error <= 1e-10                      # the point's acceleration at the end of each step
+    assert np.all(np.isfinite(sc.body_positions))
+
+
+def test_an_acceleration_constraint_on_an_anchored_body_is_the_simulations():
+    model = modaldef.precompute("beam:0.6,0.06,0.06:12", fix_box=[(-1, -1, -1, 1e-6, 1, 1)], modes=12,
+                                young=1e6, poisson=0.3, density=1000.0, damping=(1e-3, 2.0))
+    tip = Points.nodes([int(np.argmax(model.rest_positions[:, 0]))])
+    sc = Scene.from_models(model, dt=1e-3, gravity=[0, 0, 0])
+    sim = modaldef.Simulation(model, dt=1e-3)
+    a = sc.constrain_acceleration(0, tip, [0.0, 0.0, 0.5])
+    b = sim.constrain_acceleration(tip, [0.0, 0.0, 0.5])
+    for _ in range(4):
+        sc.step(25)
+        sim.step(25)
+        z = sim.modal_state()
+        np.testing.assert_allclose(sc.modal_state(0)[0], z[0], rtol=0, atol=1e-9 * np.abs(z[0]).max())
+        np.testing.assert_allclose(sc.modal_state(0)[1], z[1], rtol=0, atol=1e-9 * np.abs(z[1]).max())
+    np.testing.assert_allclose(a.force, b.force, rtol=1e-6, atol=1e-9 * np.abs(b.force).max())

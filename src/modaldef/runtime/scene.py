@@ -647,7 +647,7 @@ class Scene:
 
         lin = linearize(self.bodies, self.state, rows)
         K = responses(self.bodies, lin, [(1.0, 1.0, cacc)])[0]
-        for _ in range(3):
+        for _ in range(12):
             res = accel(lam) - target
             if np.max(np.abs(res)) <= 1e-12 * max(1.0, float(np.abs(target).max())):
                 break
