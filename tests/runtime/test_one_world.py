@@ -286,3 +286,38 @@ def test_an_acceleration_constraint_on_an_anchored_body_is_the_simulations():
         np.testing.assert_allclose(sc.modal_state(0)[0], z[0], rtol=0, atol=1e-9 * np.abs(z[0]).max())
         np.testing.assert_allclose(sc.modal_state(0)[1], z[1], rtol=0, atol=1e-9 * np.abs(z[1]).max())
     np.testing.assert_allclose(a.force, b.force, rtol=1e-6, atol=1e-9 * np.abs(b.force).max())
+
+
+def test_modal_parameters_in_a_scene_are_the_simulations():
+    model = modaldef.precompute("beam:0.6,0.06,0.06:12", fix_box=[(-1, -1, -1, 1e-6, 1, 1)], modes=12,
+                                young=1e6, poisson=0.3, density=1000.0, damping=(1e-3, 2.0))
+    sc = Scene.from_models(model, dt=1e-3, gravity=[0, 0, -9.81])
+    sim = modaldef.Simulation(model, dt=1e-3)
+    sim.set_gravity((0, 0, -9.81))
+    sc.step(50)
+    sim.step(50)
+    sc.set_modal_parameters(0, damping=(2e-3, 5.0), stiffness_scale=4.0, n_active_modes=5)
+    sim.damping, sim.stiffness_scale, sim.n_active_modes = (2e-3, 5.0), 4.0, 5
+    assert sc.modal_parameters(0) == {"damping": (2e-3, 5.0), "stiffness_scale": 4.0, "n_active_modes": 5,
+                                      "n_modes": 12}
+    for _ in range(4):
+        sc.step(30)
+        sim.step(30)
+        z = sim.modal_state()
+        np.testing.assert_allclose(sc.modal_state(0)[0], z[0], rtol=0, atol=1e-12 * np.abs(z[0]).max())
+        np.testing.assert_allclose(sc.modal_state(0)[1], z[1], rtol=0, atol=1e-12 * np.abs(z[1]).max())
+    assert np.all(sc.modal_state(0)[0][5:] == 0)
+    with pytest.raises(OptionError, match="n_active_modes"):
+        sc.set_modal_parameters(0, n_active_modes=13)
+    with pytest.raises(OptionError, match="stiffness_scale"):
+        sc.set_modal_parameters(0, stiffness_scale=0)
+
+
+def test_a_free_body_without_active_modes_lands_as_a_rigid_body():
+    sc = Scene.from_dict({"dt": 1e-3, "ground": [{"point": [0, 0, 0]}],
+                          "body": [{"shape": "box:0.2,0.2,0.2:2,2,2", "young": 1e5, "modes": 6,
+                                    "position": [0, 0, 0.3]}]})
+    sc.set_modal_parameters(0, n_active_modes=0)
+    sc.step(400)
+    assert sc.contact_count > 0 and np.all(sc.modal_state(0)[0] == 0) and np.all(sc.modal_state(0)[1] == 0)
+    assert abs(sc.body_positions[0, 2] - 0.1) < 1e-3

@@ -142,6 +142,8 @@ def linearize(bodies: BodySet, state: State, rows: Rows, R: np.ndarray | None = 
             r = pl @ R[b].T
             Jt, Jr = d, _cross(r, d)
             Jm = np.einsum("eik,ei->ek", Bp, d @ R[b])
+            if bodies.active is not None:
+                Jm = Jm * bodies.active[bodies.modes_of(b)]      # modes switched off do not respond
             if b in entries:
                 e = entries[b]
                 entries[b] = (np.concatenate([e[0], sel]), None, np.concatenate([e[2], Jt]),

@@ -27,6 +27,7 @@ class Transitions:
 
     def __init__(self, bodies: BodySet, size: int = 8):
         self.lam, self.gamma = bodies.eigenvalues, bodies.gamma
+        self.active = bodies.active
         self._cache: OrderedDict = OrderedDict()
         self.size = size
 
@@ -37,6 +38,12 @@ class Transitions:
             from ..runtime.oscillators import transition  # the runtime's exact 2x2 oscillator steps
 
             tr = transition(self.lam, self.gamma, h)
+            if self.active is not None:
+                # modes switched off are held at rest: their map and their response are zero
+                import dataclasses
+
+                on = self.active.astype(float)
+                tr = dataclasses.replace(tr, col_z=tr.col_z * on, col_v=tr.col_v * on, hold=tr.hold * on)
             self._cache[h] = tr
             if len(self._cache) > self.size:
                 self._cache.popitem(last=False)

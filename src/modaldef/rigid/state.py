@@ -48,6 +48,7 @@ class BodySet:
     inv_mass: np.ndarray = None   # (n_bodies,) 1 / mass, 0 for anchored bodies
     anchored: np.ndarray = None   # (n_bodies,) bool
     any_anchored: bool = False
+    active: np.ndarray | None = None   # (n_modes_total,) bool: modes that move (None: all)
 
     def pin_frames(self, new: State, old: State) -> State:
         """`new` with the anchored bodies' frames put back exactly where `old` has them (their
@@ -100,8 +101,9 @@ class BodySet:
         return State(float(time), pos, q, vel, L, np.zeros((2, int(self.mode_offsets[-1]))))
 
 
-def make_body_set(bodies) -> BodySet:
-    """Stack the parameters of a sequence of :class:`Body`."""
+def make_body_set(bodies, active=None) -> BodySet:
+    """Stack the parameters of a sequence of :class:`Body`; active: (n_modes_total,) bool, the
+    modes that move (the others are held at rest), default all."""
     bodies = tuple(bodies)
     offs = np.concatenate([[0], np.cumsum([b.n_modes for b in bodies])]).astype(np.int64)
     pq = np.array([quat.from_matrix(b.principal_axes) for b in bodies]).reshape(-1, 4)
@@ -119,4 +121,5 @@ def make_body_set(bodies) -> BodySet:
                    eigenvalues=cat([b.eigenvalues for b in bodies]),
                    gamma=cat([b.gamma for b in bodies]),
                    inv_mass=np.where(anchored, 0.0, 1.0 / mass), anchored=anchored,
-                   any_anchored=bool(anchored.any()))
+                   any_anchored=bool(anchored.any()),
+                   active=None if active is None or np.all(active) else np.asarray(active, bool))

@@ -153,6 +153,9 @@ class Scene:
         self._once = None                     # apply_force() loads of the next step: (F, tau, g)
         self._constraints: list[Constraint] = []
         self._point_sets: dict = {}
+        self._modal_params: dict = {}         # set_modal_parameters() per body
+        self._damping0 = [tuple(float(v) for v in (b["damping"] if b["damping"] is not None else m.damping))
+                          for b, m in zip(spec["body"], models)]
         self._scripted = []                   # (constraint, path (n, 4) or None, release time or None)
         for kind in ("pin", "drag"):
             for c in spec.get(kind, []):
@@ -241,6 +244,68 @@ class Scene:
     def gravity(self) -> np.ndarray:
         """(3,) the gravity acceleration in use [m/s^2]."""
         return np.array(self.world.gravity, float)
+
+    def modal_parameters(self, body: int = 0) -> dict:
+        """Body `body`'s modal parameters, as Simulation has them: damping (alpha_K, alpha_M),
+        stiffness_scale, n_active_modes, n_modes."""
+        b = self._body(body)
+        p = self._modal_params.get(b)
+        body_ = self.bodies.bodies[b]
+        if p is None:
+            p = {"damping": self._damping0[b], "stiffness_scale": 1.0, "n_active_modes": body_.n_modes}
+        return {**p, "n_modes": body_.n_modes}
+
+    def set_modal_parameters(self, body: int, damping=None, stiffness_scale=None, n_active_modes=None) -> None:
+        """Change body `body`'s Rayleigh damping (alpha_K, alpha_M), stiffness scale s > 0
+        (eigenvalues s lambda_i) or number of active modes (the first k move, the others are held
+        at rest), from the next step on, as Simulation's settable attributes of the same names."""
+        import dataclasses
+
+        from ..collision.sweep import sweep_bounds
+        from .oscillators import rayleigh_gamma
+        from .simulation import _check_damping
+
+        b = self._body(body)
+        p = self.modal_parameters(b)
+        n = p.pop("n_modes")
+        if damping is not None:
+            p["damping"] = _check_damping(damping)
+        if stiffness_scale is not None:
+            try:
+                sv = float(stiffness_scale)
+            except (TypeError, ValueError):
+                sv = np.nan
+            if not (np.isfinite(sv) and sv > 0):
+                raise OptionError(f"stiffness_scale must be a finite number > 0, got {stiffness_scale!r}")
+            p["stiffness_scale"] = sv
+        if n_active_modes is not None:
+            try:
+                k = int(n_active_modes)
+            except (TypeError, ValueError):
+                k = -1
+            if not (0 <= k <= n) or k != n_active_modes:
+                raise OptionError(f"n_active_modes must be an integer from 0 to {n}, got {n_active_modes!r}")
+            p["n_active_modes"] = k
+        self._modal_params[b] = p
+        old = self.bodies.bodies[b]
+        lam = np.maximum(np.asarray(old.model.eigenvalues, float)[:old.n_modes], 0.0) * p["stiffness_scale"]
+        new = dataclasses.replace(old, eigenvalues=lam, gamma=np.asarray(rayleigh_gamma(lam, p["damping"]), float))
+        bodies = list(self.bodies.bodies)
+        bodies[b] = new
+        active = np.ones(int(self.bodies.mode_offsets[-1]), bool)
+        for i, bd in enumerate(bodies):
+            q = self._modal_params.get(i)
+            if q is not None:
+                active[self.bodies.modes_of(i)] = np.arange(bd.n_modes) < q["n_active_modes"]
+        self.bodies = make_body_set(bodies, active)
+        st = self.state.copy()
+        st.modal[:, ~active] = 0.0                    # modes switched off start (and stay) at rest
+        self.state = st
+        self.collision = dataclasses.replace(self.collision, sweep=sweep_bounds(self.bodies))
+        self.world = dataclasses.replace(self.world, bodies=self.bodies, collision=self.collision,
+                                         transitions=Transitions(self.bodies))
+        self._geom = geometry(self.bodies, self.collision, self.state)
+        self._raw = detect(self.bodies, self.collision, self._geom, self.world.margin)
 
     def set_gravity(self, acceleration=(0.0, 0.0, -9.81)) -> None:
         """Uniform gravity (3,) [m/s^2] from the next step on (None removes it).  It moves a free
@@ -457,6 +522,8 @@ class Scene:
         start of the next step: the body's momentum changes by their sum at once."""
         b, ps, j = self._vectors(body, points, impulses, "impulses")
         F, tau, g = self._generalized(b, ps, j)
+        if self.bodies.active is not None:
+            g = g * self.bodies.active[self.bodies.modes_of(b)]
         st = self.state.copy()
         if not self.bodies.bodies[b].anchored:
             st.velocity[b] += F / self.bodies.mass[b]
@@ -607,6 +674,8 @@ class Scene:
         R = quat.to_matrix(state.orientation[b])
         z, zd = state.modal[0, s], state.modal[1, s]
         zdd = g[s] - body.gamma * zd - body.eigenvalues * z
+        if self.bodies.active is not None:
+            zdd = zdd * self.bodies.active[s]
         r = (X + B @ z) @ R.T
         vl = (B @ zd) @ R.T
         al = (B @ zdd) @ R.T
