@@ -353,3 +353,19 @@ def test_an_anchored_body_is_drawn_and_pulled():
             assert 0.02 < lift < 0.1, lift                   # a spring: it follows, ringing about the target
         np.testing.assert_array_equal(c.scene.body_positions, x0)   # the frame stays put
         c.release()
+
+
+def test_stiffness_and_damping_scales_reach_every_body_and_survive_a_reset():
+    c = controller()
+    d0 = c.scene.modal_parameters(0)["damping"]
+    c.set_stiffness_scale(4.0)
+    c.set_damping_scale(2.0)
+    p = c.scene.modal_parameters(0)
+    assert p["stiffness_scale"] == 4.0 and p["damping"] == pytest.approx((2 * d0[0], 2 * d0[1]))
+    lam = c.scene.bodies.bodies[0].eigenvalues
+    np.testing.assert_allclose(lam, 4.0 * c.scene.bodies.bodies[0].model.eigenvalues[:len(lam)])
+    c.reset()
+    assert c.scene.modal_parameters(0)["stiffness_scale"] == 4.0
+    assert c.describe()["damping_scale"] == 2.0
+    with pytest.raises(OptionError):
+        c.set_stiffness_scale(0)

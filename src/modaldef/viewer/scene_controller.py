@@ -111,6 +111,8 @@ class SceneController:
         self.poke_strength = 1.0
         self.grabs: dict[int, Grab] = {}
         self.drag_mode = "spring"
+        self.stiffness_scale = 1.0
+        self.damping_scale = 1.0
         self.click_tool = "poke"
         self.pins: dict[int, object] = {}      # pin id -> the scene's Constraint
         self._next_pin = 0
@@ -159,6 +161,12 @@ class SceneController:
         self.pins.clear()
         self._kicks.clear()
         self.pin_radius = 0.012 * self.size
+        self._damping0 = [scene.modal_parameters(b)["damping"] for b in range(scene.n_bodies)]
+        if getattr(self, "stiffness_scale", 1.0) != 1.0 or getattr(self, "damping_scale", 1.0) != 1.0:
+            for b in range(scene.n_bodies):
+                ak, am = self._damping0[b]
+                scene.set_modal_parameters(b, stiffness_scale=self.stiffness_scale,
+                                           damping=(ak * self.damping_scale, am * self.damping_scale))
         self._debt = 0.0
         self._restart_stats()
         self.generation += 1
@@ -561,6 +569,27 @@ class SceneController:
         with self.lock:
             self.poke_strength = float(s)
 
+    def set_stiffness_scale(self, s: float) -> None:
+        """Scale every body's modal stiffness (frequencies by sqrt(s)); s > 0.  Kept over resets."""
+        if not (s > 0 and math.isfinite(s)):
+            raise OptionError(f"stiffness scale must be > 0, got {s}")
+        with self.lock:
+            self.stiffness_scale = float(s)
+            for b in range(self.n_bodies):
+                self.scene.set_modal_parameters(b, stiffness_scale=self.stiffness_scale)
+            self._changed()
+
+    def set_damping_scale(self, s: float) -> None:
+        """Scale every body's Rayleigh damping (both coefficients, from the scene's own) by s >= 0."""
+        if not (s >= 0 and math.isfinite(s)):
+            raise OptionError(f"damping scale must be >= 0, got {s}")
+        with self.lock:
+            self.damping_scale = float(s)
+            for b in range(self.n_bodies):
+                ak, am = self._damping0[b]
+                self.scene.set_modal_parameters(b, damping=(ak * s, am * s))
+            self._changed()
+
     # ---- drawing and stats -------------------------------------------------------------
     def frame(self) -> SceneFrame:
         """Snapshot of what to draw now."""
@@ -583,6 +612,7 @@ class SceneController:
                 "gravity": self.gravity_on and self.gravity_available,
                 "grab_hz": self.grab_hz, "poke_strength": self.poke_strength, "n_grabs": len(self.grabs),
                 "drag_mode": self.drag_mode, "click_tool": self.click_tool, "n_pins": len(self.pins),
+                "stiffness_scale": self.stiffness_scale, "damping_scale": self.damping_scale,
                 "n_anchored": int(np.sum(s.anchored)),
                 "contacts": int(s.contact_count), "steps_per_s": st.steps_per_s,
                 "real_time_factor": st.real_time_factor, "frames_per_s": st.frames_per_s, "frame_ms": st.frame_ms,

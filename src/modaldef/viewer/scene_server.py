@@ -289,6 +289,11 @@ class SceneViewer(ViserApp):
             h["click_tool"] = g.add_dropdown("Click", ("poke", "pin"), initial_value=c.click_tool,
                                              hint="what a plain click does (shift-click always pins)")
             h["clear_pins"] = g.add_button("Remove all pins")
+        with g.add_folder("Material"):
+            h["stiffness"] = g.add_slider("Stiffness scale", 0.1, 10.0, 0.1, c.stiffness_scale,
+                                          hint="every body's modal stiffness x this (frequencies x its root)")
+            h["damping"] = g.add_slider("Damping scale", 0.0, 10.0, 0.1, c.damping_scale,
+                                        hint="every body's Rayleigh damping x this")
         with g.add_folder("Stats"):
             h["stats"] = g.add_markdown(self._stats_text())
 
@@ -302,6 +307,8 @@ class SceneViewer(ViserApp):
         h["drag_mode"].on_update(lambda e: c.set_drag_mode(h["drag_mode"].value))
         h["click_tool"].on_update(lambda e: c.set_click_tool(h["click_tool"].value))
         h["clear_pins"].on_click(lambda e: c.clear_pins())
+        h["stiffness"].on_update(lambda e: c.set_stiffness_scale(h["stiffness"].value))
+        h["damping"].on_update(lambda e: c.set_damping_scale(h["damping"].value))
 
     def _stats_text(self) -> str:
         d = self.controller.describe()
