@@ -1,4 +1,6 @@
 # Two commands do all set-up on a fresh clone:  `make demo`  and  `make test`.
+# tools/system-packages.sh first installs (or names) the Debian packages that pip's build of
+# scikit-sparse needs; then .venv is created and the package installed into it.
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -7,6 +9,7 @@ STAMP := $(VENV)/.installed
 .PHONY: demo test bench clean
 
 $(STAMP): pyproject.toml
+	PY="$(PY)" sh tools/system-packages.sh
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e ".[test]"
