@@ -1,6 +1,6 @@
 """tools/system-packages.sh, the preflight `make` runs before pip, in a simulated machine.
 
-PATH holds only a temp dir of shims: `dpkg -s` succeeds for the packages in FAKE_INSTALLED,
+PATH holds only a temp dir of shims: `dpkg -s` reports the packages in FAKE_INSTALLED installed (NAME:config-files: removed, config kept),
 `id -u` prints FAKE_UID, `sudo -n` works only when FAKE_SUDO=1, and `apt-get` records its
 arguments instead of installing anything.  No network, no real apt.
 """
@@ -14,7 +14,10 @@ SCRIPT = Path(__file__).resolve().parents[1] / "tools" / "system-packages.sh"
 NEEDED = ["libsuitesparse-dev", "libopenblas0-pthread", "build-essential"]
 
 SHIMS = {
-    "dpkg": 'for p in $FAKE_INSTALLED; do [ "$p" = "$2" ] && exit 0; done\n'
+    "dpkg": 'for p in $FAKE_INSTALLED; do\n'
+            '  [ "$p" = "$2" ] && { echo "Package: $2"; echo "Status: install ok installed"; exit 0; }\n'
+            '  [ "$p" = "$2:config-files" ] && { echo "Package: $2"; echo "Status: deinstall ok config-files"; exit 0; }\n'
+            'done\n'
             'echo "dpkg-query: package \'$2\' is not installed" >&2; exit 1\n',
     "id": 'echo "$FAKE_UID"\n',
     "apt-get": 'echo "$*" >> "$APT_LOG"\n',
@@ -60,7 +63,8 @@ def test_missing_as_root_installs_exactly_the_missing_packages_and_says_why(tmp_
 
 
 def test_missing_with_passwordless_sudo_installs_through_sudo(tmp_path):
-    p, calls = run(tmp_path, installed=[], uid=1000, sudo=True)
+    # build-essential removed with its config files kept: dpkg -s succeeds, but it is missing.
+    p, calls = run(tmp_path, installed=["build-essential:config-files"], uid=1000, sudo=True)
     assert p.returncode == 0, p.stderr
     (cmd,) = installs(calls)
     assert [a for a in cmd if not a.startswith("-")] == ["install", *NEEDED]

@@ -51,7 +51,10 @@ for spec in "$@"; do
   pkg=${spec%%=*} reason=${spec#*=}
   [ "$reason" = "$spec" ] && reason=""
   case " $missing " in *" $pkg "*) continue ;; esac
-  dpkg -s "$pkg" >/dev/null 2>&1 && continue
+  # dpkg -s also succeeds for a removed package whose config files remain: read its status.
+  if st=$(dpkg -s "$pkg" 2>/dev/null); then
+    case "$st" in *"Status: install ok installed"*) continue ;; esac
+  fi
   missing="${missing:+$missing }$pkg"
   item="$pkg${reason:+ ($reason)}"
   why="${why:+$why, }$item"
