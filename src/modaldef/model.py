@@ -173,7 +173,13 @@ class ModalModel:
 
 
 def load(path: str | os.PathLike) -> ModalModel:
-    """Load a model file; refuse corrupt, truncated, wrong-version or pickle-bearing files."""
+    """Load a model file; refuse corrupt, truncated, wrong-version, pickle-bearing or inconsistent files.
+
+    Besides the format checks, the arrays are checked against each other (shapes, index ranges,
+    finiteness, ascending non-negative eigenvalues, and an M-orthonormality spot check of a few
+    modes with the mass matrix rebuilt from the stored mesh), so an edited or damaged file is
+    refused with the reason instead of being simulated into garbage.
+    """
     path = Path(path)
     if not path.is_file():
         raise ModelFileError(f"model file '{path}' does not exist (create one with `modaldef precompute`)")
@@ -182,12 +188,20 @@ def load(path: str | os.PathLike) -> ModalModel:
     except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
         raise ModelFileError(f"'{path}' is not a modaldef model file (not a readable .npz: {exc}); "
                              "re-create it with `modaldef precompute`") from None
+    if not isinstance(data, np.lib.npyio.NpzFile):  # a bare .npy array
+        raise ModelFileError(f"'{path}' is a single numpy array, not a modaldef model (.npz); "
+                             "re-create it with `modaldef precompute`")
     with data:
         try:
             if "header" not in data.files:
                 raise ModelFileError(f"'{path}' is an .npz file but not a modaldef model (no header); "
                                      "re-create it with `modaldef precompute`")
-            header = json.loads(str(data["header"]))
+            h = data["header"]
+            if h.dtype.kind != "U" or h.ndim != 0:
+                raise ModelFileError(f"'{path}': the header is not a JSON string; the file is corrupt")
+            header = json.loads(str(h))
+            if not isinstance(header, dict):
+                raise ModelFileError(f"'{path}': the header is not a JSON object; the file is corrupt")
             if header.get("format") != FORMAT_NAME:
                 raise ModelFileError(f"'{path}' is not a modaldef model (format {header.get('format')!r})")
             ver = header.get("format_version")
@@ -209,16 +223,116 @@ def load(path: str | os.PathLike) -> ModalModel:
                 arrays[k] = a
         except ModelFileError:
             raise
-        except ValueError as exc:
-            # numpy raises ValueError for object (pickled) arrays when allow_pickle=False.
-            raise ModelFileError(f"'{path}' contains pickled data, which modaldef never writes; refusing to "
-                                 f"load it ({exc})") from None
-        except (zipfile.BadZipFile, OSError, EOFError, json.JSONDecodeError, KeyError) as exc:
-            raise ModelFileError(f"'{path}' is corrupt or truncated ({type(exc).__name__}: {exc}); "
+        except MemoryError:
+            raise ModelFileError(f"'{path}' declares arrays too large to load (corrupt array headers?); "
                                  "re-create it with `modaldef precompute`") from None
-    n = arrays["rest_positions"].shape[0]
-    if arrays["modes"].shape[0] != 3 * n or arrays["modes"].shape[1] != arrays["eigenvalues"].shape[0]:
-        raise ModelFileError(f"'{path}': modes have shape {arrays['modes'].shape}, expected "
-                             f"(3*{n}, {arrays['eigenvalues'].shape[0]}); the file is corrupt")
-    return ModalModel(**arrays, mass=float(header["mass"]), volume=float(header["volume"]),
-                      mass_rule=str(header["mass_rule"]), meta=dict(header.get("meta", {})))
+        except ValueError as exc:
+            # numpy raises ValueError for object (pickled) arrays when allow_pickle=False, and for
+            # damaged array headers
+            raise ModelFileError(f"'{path}' has unreadable or pickled arrays, which modaldef never writes; "
+                                 f"refusing to load it ({_short(exc)})") from None
+        except Exception as exc:  # BadZipFile, zlib / CRC errors, truncated members, JSON errors, ...
+            raise ModelFileError(f"'{path}' is corrupt or truncated ({type(exc).__name__}: {_short(exc)}); "
+                                 "re-create it with `modaldef precompute`") from None
+    arrays, scalars = _check_model(path, arrays, header)
+    return ModalModel(**arrays, **scalars)
+
+
+def _short(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text if len(text) <= 160 else text[:157] + "..."
+
+
+_FLOATS = ("rest_positions", "tet_young", "tet_poisson", "tet_density", "eigenvalues", "modes", "residuals",
+           "rigid_modes", "center_of_mass", "inertia", "damping", "render_vertices", "render_bary")
+_INTS = ("tets", "tet_regions", "fixed_nodes", "node_component", "render_faces", "render_tet")
+ORTHO_TOL = 1e-6  # |W^T M W - I| allowed on the spot-checked modes (precompute reaches ~1e-12)
+
+
+def _check_model(path: Path, a: dict, header: dict) -> tuple[dict, dict]:
+    """Shapes, dtypes, ranges and finiteness of the loaded arrays; cheap (O(size)) except the
+    M-orthonormality spot check on at most 3 modes (O(n_tets))."""
+    from .fem.element import MASS_RULES, element_mass_weights
+
+    def bad(msg: str) -> ModelFileError:
+        return ModelFileError(f"'{path}': {msg}; the file is corrupt or was edited: re-create it with "
+                              "`modaldef precompute`")
+
+    for k in _FLOATS:
+        if a[k].dtype.kind not in "fiu":
+            raise bad(f"array '{k}' has type {a[k].dtype}, expected floating-point numbers")
+        a[k] = np.asarray(a[k], dtype=np.float64)
+        if not np.all(np.isfinite(a[k])):
+            raise bad(f"array '{k}' holds NaN or infinite values")
+    for k in _INTS:
+        if a[k].dtype.kind not in "iu":
+            raise bad(f"array '{k}' has type {a[k].dtype}, expected integers")
+        if a[k].dtype.kind == "u" and a[k].size and a[k].max() > np.iinfo(np.int64).max:
+            raise bad(f"array '{k}' holds indices beyond the int64 range")
+        a[k] = np.asarray(a[k], dtype=np.int64)
+
+    n, m = a["rest_positions"].shape[0], a["tets"].shape[0]
+    k = a["eigenvalues"].shape[0]
+    nv = a["render_vertices"].shape[0]
+    shapes = {"rest_positions": (n, 3), "tets": (m, 4), "tet_young": (m,), "tet_poisson": (m,),
+              "tet_density": (m,), "tet_regions": (m,), "node_component": (n,), "residuals": (k,),
+              "center_of_mass": (3,), "inertia": (3, 3), "damping": (2,), "render_vertices": (nv, 3),
+              "render_tet": (nv,), "render_bary": (nv, 4)}
+    if a["modes"].shape != (3 * n, k):
+        raise bad(f"modes have shape {a['modes'].shape}, expected (3*{n}, {k}) (3 per node, one column per "
+                  "eigenvalue)")
+    if a["rigid_modes"].shape[0] != 3 * n:
+        raise bad(f"rigid_modes have shape {a['rigid_modes'].shape}, expected (3*{n}, n_rigid)")
+    if a["render_faces"].shape[1:] != (3,):
+        raise bad(f"render_faces have shape {a['render_faces'].shape}, expected (n_faces, 3)")
+    for name, shape in shapes.items():
+        if a[name].shape != shape:
+            raise bad(f"array '{name}' has shape {a[name].shape}, expected {shape}")
+    if n == 0 or m == 0:
+        raise bad(f"the model has {n} nodes and {m} tets")
+    for name, arr, hi, what in (("tets", a["tets"], n, "nodes"), ("fixed_nodes", a["fixed_nodes"], n, "nodes"),
+                                ("render_faces", a["render_faces"], nv, "render vertices"),
+                                ("render_tet", a["render_tet"], m, "tets")):
+        if arr.size and (arr.min() < 0 or arr.max() >= hi):
+            raise bad(f"'{name}' holds indices outside 0..{hi - 1} (the model has {hi} {what})")
+    if (a["tet_density"] <= 0).any() or (a["tet_young"] <= 0).any():
+        raise bad("some tets have a density or Young's modulus <= 0")
+    ev = a["eigenvalues"]
+    if k and ev[0] < -1e-9 * max(1.0, float(np.abs(ev).max())):
+        raise bad(f"eigenvalue {float(ev[0]):.6g} is negative (elastic eigenvalues are (rad/s)^2 >= 0)")
+    if k > 1 and np.any(np.diff(ev) < 0):
+        i = int(np.flatnonzero(np.diff(ev) < 0)[0])
+        raise bad(f"eigenvalues are not ascending (eigenvalue {i + 1} = {float(ev[i + 1]):.6g} < eigenvalue {i} = "
+                  f"{float(ev[i]):.6g})")
+    if (a["damping"] < 0).any():
+        raise bad(f"damping {list(a['damping'])} is negative")
+
+    try:
+        scalars = {"mass": float(header["mass"]), "volume": float(header["volume"]),
+                   "mass_rule": header["mass_rule"], "meta": header.get("meta", {})}
+    except (KeyError, TypeError, ValueError) as exc:
+        raise bad(f"the header lacks a numeric mass or volume, or a mass rule ({type(exc).__name__}: {_short(exc)})")
+    if not (np.isfinite(scalars["mass"]) and scalars["mass"] > 0 and np.isfinite(scalars["volume"])
+            and scalars["volume"] > 0):
+        raise bad(f"mass {scalars['mass']} and volume {scalars['volume']} must be finite and > 0")
+    if scalars["mass_rule"] not in MASS_RULES:
+        raise bad(f"mass rule {scalars['mass_rule']!r} is not one of {', '.join(MASS_RULES)}")
+    if not isinstance(scalars["meta"], dict):
+        raise bad("the header's meta is not a JSON object")
+
+    # M-orthonormality spot check on the first, middle and last modes: W^T M W = I, with
+    # M = sum over tets of rho V w_ab I3 rebuilt from the stored mesh (no global matrix assembled)
+    if k:
+        cols = sorted({0, k // 2, k - 1})
+        W = a["modes"][:, cols].reshape(n, 3, len(cols))
+        X = a["rest_positions"][a["tets"]]
+        D = X[:, 1:, :] - X[:, :1, :]
+        vol = np.abs(np.einsum("ti,ti->t", D[:, 0], np.cross(D[:, 1], D[:, 2]))) / 6.0
+        rv = a["tet_density"] * vol
+        We = W[a["tets"]]                                            # (m, 4, 3, c)
+        w = element_mass_weights(scalars["mass_rule"])
+        G = np.einsum("t,ab,tacp,tbcq->pq", rv, w, We, We, optimize=True)
+        err = float(np.abs(G - np.eye(len(cols))).max())
+        if not err <= ORTHO_TOL:
+            raise bad(f"modes {cols} are not mass-orthonormal (|W^T M W - I| = {err:.3g}, allowed {ORTHO_TOL:g})")
+    return a, scalars

@@ -65,6 +65,42 @@ def _quiet(logger: str):
             log.setLevel(level)
 
 
+@contextlib.contextmanager
+def _memory_cap(path: Path):
+    """Cap the address space while a library reader runs, so that a header claiming 10^12 nodes
+    fails with MemoryError at once instead of allocating (or overcommitting) terabytes.
+
+    The cap is the current address space plus a budget scaled by the file size (a real mesh needs
+    well under 200 bytes of memory per byte of file, compressed VTU included); no-op where the
+    platform has no setrlimit.
+    """
+    try:
+        import resource
+    except ImportError:  # pragma: no cover - Windows
+        yield
+        return
+    try:
+        with open("/proc/self/statm") as fh:
+            current = int(fh.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError):  # pragma: no cover - not Linux
+        yield
+        return
+    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    budget = current + max(2 << 30, 200 * path.stat().st_size)
+    if (soft != resource.RLIM_INFINITY and soft <= budget) or (hard != resource.RLIM_INFINITY and hard < budget):
+        yield
+        return
+    try:
+        resource.setrlimit(resource.RLIMIT_AS, (budget, hard))
+    except (ValueError, OSError):  # pragma: no cover
+        yield
+        return
+    try:
+        yield
+    finally:
+        resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
+
+
 def _check_file(path: Path) -> None:
     """Raise MeshError when `path` is missing, not a file, unreadable or empty."""
     if not path.exists():
@@ -117,10 +153,11 @@ def _read_meshio(path: Path) -> TetMesh | SurfaceMesh:
     fmt, reader = {".msh": ("Gmsh", meshio.gmsh.read), ".mesh": ("Medit", meshio.medit.read),
                    ".vtk": ("VTK", meshio.vtk.read), ".vtu": ("VTU", meshio.vtu.read)}[path.suffix.lower()]
     try:
-        with _quiet("meshio"):
+        with _quiet("meshio"), _memory_cap(path):
             m = reader(str(path))
     except MemoryError:
-        raise MeshError(f"mesh file '{path}' is too large to read into memory") from None
+        raise MeshError(f"mesh file '{path}' declares more nodes or cells than it can hold (or is too large to "
+                        "read into memory): the file is corrupt or truncated; export it again") from None
     except (Exception, SystemExit) as exc:  # ReadError, ValueError, IndexError, XML errors, ...
         raise MeshError(f"mesh file '{path}' cannot be read as {fmt} ({_reason(exc)}): "
                         "check that it is a valid, complete file") from None
@@ -467,11 +504,12 @@ def _read_surface(path: Path) -> SurfaceMesh:
     if ext == ".obj":
         kwargs.update(maintain_order=True, skip_materials=True)
     try:
-        with _quiet("trimesh"):
+        with _quiet("trimesh"), _memory_cap(path):
             scene = trimesh.load_scene(str(path), file_type=ext[1:], **kwargs)
             parts = [g for g in scene.dump() if isinstance(g, trimesh.Trimesh)]
     except MemoryError:
-        raise MeshError(f"mesh file '{path}' is too large to read into memory") from None
+        raise MeshError(f"mesh file '{path}' declares more vertices or faces than it can hold (or is too large "
+                        "to read into memory): the file is corrupt or truncated; export it again") from None
     except Exception as exc:
         raise MeshError(f"mesh file '{path}' cannot be read as {ext[1:].upper()} ({_reason(exc)}): "
                         "check that it is a valid, complete file") from None
@@ -483,7 +521,14 @@ def _read_surface(path: Path) -> SurfaceMesh:
     # concatenate the scene's meshes in order, vertices and faces exactly as stored
     verts, faces, offset = [], [], 0
     for g in parts:
-        v = np.asarray(g.vertices, dtype=np.float64)
+        v, f = np.asarray(g.vertices), np.asarray(g.faces)
+        if v.ndim != 2 or v.shape[1] != 3 or not np.issubdtype(v.dtype, np.number):
+            raise MeshError(f"mesh file '{path}' has vertices with {v.shape[1] if v.ndim == 2 else '?'} coordinates: "
+                            "expected 3 (x, y, z) per vertex; export it again")
+        if f.ndim != 2 or f.shape[1] != 3 or not np.issubdtype(f.dtype, np.integer):
+            raise MeshError(f"mesh file '{path}' has faces that are not triangles of vertex indices: "
+                            "triangulate the surface and export it again")
+        v = np.asarray(v, dtype=np.float64)
         verts.append(v)
         faces.append(np.asarray(g.faces, dtype=np.int64) + offset)
         offset += v.shape[0]
