@@ -32,12 +32,18 @@ def read_node_ids(path: str | Path, n_nodes: int) -> np.ndarray:
     """0-based node ids from a text file (whitespace or comma separated, '#' comments)."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise OptionError(f"--fix-nodes file '{path}' is not a text file (byte {exc.start} is not UTF-8): "
+                          "write the 0-based node ids as plain text") from None
     except OSError as exc:
         raise OptionError(f"cannot read --fix-nodes file '{path}': {exc.strerror or exc}") from None
     tokens = [t for line in text.splitlines() for t in line.split("#", 1)[0].replace(",", " ").split()]
     try:
         ids = np.array([int(t) for t in tokens], dtype=np.int64)
+    except OverflowError:
+        raise OptionError(f"--fix-nodes file '{path}' holds ids too large for a mesh "
+                          f"(mesh has {n_nodes} nodes, ids are 0-based)") from None
     except ValueError:
         raise OptionError(f"--fix-nodes file '{path}' must hold integer node ids (0-based)") from None
     if ids.size == 0:

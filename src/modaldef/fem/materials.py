@@ -18,6 +18,7 @@ Materials TOML (SI units)::
 """
 from __future__ import annotations
 
+import math
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,6 +45,12 @@ class TetMaterials:
 def check_material(young: float, poisson: float, density: float, where: str = "") -> None:
     """Raise OptionError when a material is outside the physical range."""
     at = f" ({where})" if where else ""
+    for name, v in (("Young's modulus", young), ("Poisson's ratio", poisson), ("density", density)):
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+            raise OptionError(f"{name}{at} must be a number, got {v!r}")
+        if not _finite(v):
+            raise OptionError(f"{name}{at} must be a finite number, got {v!r}")
+    young, poisson, density = float(young), float(poisson), float(density)
     if not (np.isfinite(young) and young > 0):
         raise OptionError(f"Young's modulus must be > 0 Pa{at}, got {young}")
     if not (np.isfinite(poisson) and 0 <= poisson < 0.5):
@@ -56,29 +63,72 @@ def check_material(young: float, poisson: float, density: float, where: str = ""
 _KEYS = {"young", "poisson", "density"}
 
 
+def _finite(v) -> bool:
+    try:
+        return math.isfinite(float(v))
+    except OverflowError:  # an integer beyond the float range
+        return False
+
+
+def _is_number(v) -> bool:
+    return not isinstance(v, bool) and isinstance(v, (int, float))
+
+
+def check_materials_spec(data, where: str = "materials") -> None:
+    """Raise OptionError unless `data` has the shape of a materials file (see module docstring):
+    a [default] table and [[region]] tables with numbers where numbers go."""
+    if not isinstance(data, dict):
+        raise OptionError(f"{where} must be a table with [default] and [[region]], got {type(data).__name__}")
+    unknown = set(data) - {"default", "region"}
+    if unknown:
+        raise OptionError(f"{where}: unknown table(s) {sorted(map(str, unknown))}; "
+                          "expected [default] and [[region]]")
+    d = data.get("default", {})
+    if not isinstance(d, dict):
+        raise OptionError(f"{where}: [default] must be a table of young / poisson / density, got {d!r}")
+    bad = set(d) - _KEYS
+    if bad:
+        raise OptionError(f"{where}: [default] has unknown key(s) {sorted(map(str, bad))} (known: young, poisson, "
+                          "density)")
+    for k, v in d.items():
+        if not _is_number(v):
+            raise OptionError(f"{where}: [default] {k} must be a number, got {v!r}")
+    regions = data.get("region", [])
+    if isinstance(regions, dict):
+        regions = [regions]
+    if not (isinstance(regions, list) and all(isinstance(r, dict) for r in regions)):
+        raise OptionError(f"{where}: 'region' must be [[region]] tables, got {regions!r}")
+    for i, reg in enumerate(regions):
+        bad = set(reg) - _KEYS - {"tag", "box", "name"}
+        if bad:
+            raise OptionError(f"{where}: region {i} has unknown key(s) {sorted(map(str, bad))}")
+        if ("tag" in reg) == ("box" in reg):
+            raise OptionError(f"{where}: region {i} needs exactly one of 'tag' or 'box'")
+        if "tag" in reg and (isinstance(reg["tag"], bool) or not isinstance(reg["tag"], int)):
+            raise OptionError(f"{where}: region {i} tag must be an integer region tag, got {reg['tag']!r}")
+        if "box" in reg:
+            b = reg["box"]
+            if not (isinstance(b, list) and len(b) == 6 and all(_is_number(x) and _finite(x) for x in b)):
+                raise OptionError(f"{where}: region {i} box needs 6 finite numbers x0 y0 z0 x1 y1 z1, got {b!r}")
+        for k in _KEYS & set(reg):
+            if not _is_number(reg[k]):
+                raise OptionError(f"{where}: region {i} {k} must be a number, got {reg[k]!r}")
+
+
 def read_materials_toml(path: str | Path) -> dict:
     """Parse and check a materials TOML file (see module docstring); returns the raw dict."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise OptionError(f"materials file '{path}' is not UTF-8 text (byte {exc.start}): save it as UTF-8 TOML") from None
     except OSError as exc:
         raise OptionError(f"cannot read materials file '{path}': {exc.strerror or exc}") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise OptionError(f"materials file '{path}' is not valid TOML: {exc}") from None
-    unknown = set(data) - {"default", "region"}
-    if unknown:
-        raise OptionError(f"materials file '{path}': unknown table(s) {sorted(unknown)}; "
-                          "expected [default] and [[region]]")
-    for i, reg in enumerate(data.get("region", [])):
-        bad = set(reg) - _KEYS - {"tag", "box", "name"}
-        if bad:
-            raise OptionError(f"materials file '{path}': region {i} has unknown key(s) {sorted(bad)}")
-        if ("tag" in reg) == ("box" in reg):
-            raise OptionError(f"materials file '{path}': region {i} needs exactly one of 'tag' or 'box'")
-        if "box" in reg and (len(reg["box"]) != 6):
-            raise OptionError(f"materials file '{path}': region {i} box needs 6 numbers x0 y0 z0 x1 y1 z1")
+    check_materials_spec(data, f"materials file '{path}'")
     return data
 
 
@@ -92,6 +142,7 @@ def tet_materials(nodes: np.ndarray, tets: np.ndarray, *, young: float, poisson:
     """
     n = len(tets)
     spec = spec or {}
+    check_materials_spec(spec)
     d = spec.get("default", {})
     base = {"young": d.get("young", young), "poisson": d.get("poisson", poisson),
             "density": d.get("density", density)}
@@ -102,7 +153,8 @@ def tet_materials(nodes: np.ndarray, tets: np.ndarray, *, young: float, poisson:
             if k in file_materials:
                 arr[k] = np.asarray(file_materials[k], dtype=float).copy()
     centroids = nodes[tets].mean(axis=1)
-    for i, reg in enumerate(spec.get("region", [])):
+    regs = spec.get("region", [])
+    for i, reg in enumerate([regs] if isinstance(regs, dict) else regs):
         if "tag" in reg:
             if regions is None:
                 raise OptionError(f"materials region {i} selects tag {reg['tag']}, but the mesh has no region tags")

@@ -79,7 +79,13 @@ def read_scene(path) -> dict:
     path = Path(path)
     if not path.is_file():
         raise OptionError(f"scene file '{path}' does not exist")
-    text = path.read_text(encoding="utf-8")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise OptionError(f"scene file '{path}' is not UTF-8 text (byte {exc.start}): save it as UTF-8 "
+                          "(see docs/scenes.md for the format)") from None
+    except OSError as exc:
+        raise OptionError(f"scene file '{path}' cannot be read ({exc.strerror or exc}): check its permissions") from None
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -117,13 +123,28 @@ def _num(v, where, lo=None, lo_open=False, allow_none=False, integer=False):
 def _known(d: dict, allowed: dict, where, table, index):
     for k in d:
         if k not in allowed:
-            raise OptionError(f"{where(table, index, k)} is not a known key (known: {', '.join(allowed)})")
+            raise OptionError(f"{where(table, index, str(k))} is not a known key (known: {', '.join(allowed)})")
+
+
+def _tables(raw: dict, name: str, where, many: bool = True) -> list:
+    """raw[name] as a list of tables ([[name]] or one [name]); anything else is refused."""
+    items = raw.get(name, [] if many else {})
+    if isinstance(items, dict):
+        items = [items] if many else items
+    elif not many:
+        raise OptionError(f"{where(None, None, name)} must be a table [{name}] of keys, got {items!r}")
+    if many and not (isinstance(items, list) and all(isinstance(x, dict) for x in items)):
+        raise OptionError(f"{where(None, None, name)} must be tables [[{name}]] (key = value lines under each), "
+                          f"got {items!r}")
+    return items
 
 
 def check_scene(raw: dict, base_dir=".", where=None) -> dict:
     """Check a parsed scene dict; fill defaults; resolve model/mesh paths against base_dir."""
     base_dir = Path(base_dir)
     where = where or _Where("", "<scene>")
+    if not isinstance(raw, dict):
+        raise OptionError(f"a scene must be a table of keys (a dict), got {type(raw).__name__}")
     for k, v in raw.items():
         if k not in TOP and k not in TABLES:
             raise OptionError(f"{where(None, None, k)} is not a known key (known: "
@@ -150,9 +171,7 @@ def check_scene(raw: dict, base_dir=".", where=None) -> dict:
     if s["solver"] not in ("daqp",):
         raise OptionError(f"{W('solver')} must be 'daqp', got {s['solver']!r}")
 
-    grounds = raw.get("ground", [])
-    if isinstance(grounds, dict):
-        grounds = [grounds]
+    grounds = _tables(raw, "ground", where)
     s["ground"] = []
     for i, g in enumerate(grounds):
         _known(g, GROUND, where, "ground", i)
@@ -162,9 +181,7 @@ def check_scene(raw: dict, base_dir=".", where=None) -> dict:
         gg["friction"] = _num(gg["friction"], where("ground", i, "friction"), 0)
         s["ground"].append(gg)
 
-    bodies = raw.get("body", [])
-    if isinstance(bodies, dict):
-        bodies = [bodies]
+    bodies = _tables(raw, "body", where)
     if not bodies:
         raise OptionError(f"{where(None, None, None).split(':')[0]}: the scene has no [[body]]")
     s["body"] = []
@@ -234,9 +251,7 @@ def check_scene(raw: dict, base_dir=".", where=None) -> dict:
         bb["_where"] = where("body", i, None)
         s["body"].append(bb)
 
-    joints = raw.get("joint", [])
-    if isinstance(joints, dict):
-        joints = [joints]
+    joints = _tables(raw, "joint", where)
     s["joint"] = []
     for i, j in enumerate(joints):
         _known(j, JOINT, where, "joint", i)
@@ -256,9 +271,7 @@ def check_scene(raw: dict, base_dir=".", where=None) -> dict:
                            "_where": where("joint", i, None)})
 
     for table, keys in (("pin", PIN), ("drag", DRAG)):
-        items = raw.get(table, [])
-        if isinstance(items, dict):
-            items = [items]
+        items = _tables(raw, table, where)
         s[table] = []
         for i, c in enumerate(items):
             _known(c, keys, where, table, i)
@@ -283,14 +296,14 @@ def check_scene(raw: dict, base_dir=".", where=None) -> dict:
                 out["path"] = rows
             s[table].append(out)
 
-    cam = raw.get("camera", {})
+    cam = _tables(raw, "camera", where, many=False)
     _known(cam, CAMERA, where, "camera", None)
     s["camera"] = {k: cam.get(k, v) for k, v in CAMERA.items()}
     for k in ("position", "target", "up"):
         if s["camera"][k] is not None:
             s["camera"][k] = _vec(s["camera"][k], 3, where("camera", None, k))
     s["camera"]["fov"] = _num(s["camera"]["fov"], where("camera", None, "fov"), 1)
-    vid = raw.get("video", {})
+    vid = _tables(raw, "video", where, many=False)
     _known(vid, VIDEO, where, "video", None)
     s["video"] = {k: vid.get(k, v) for k, v in VIDEO.items()}
     for k in ("width", "height"):
