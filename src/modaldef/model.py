@@ -251,8 +251,8 @@ ORTHO_TOL = 1e-6  # |W^T M W - I| allowed on the spot-checked modes (precompute 
 
 def _check_model(path: Path, a: dict, header: dict) -> tuple[dict, dict]:
     """Shapes, dtypes, ranges and finiteness of the loaded arrays; cheap (O(size)) except the
-    M-orthonormality spot check on at most 3 modes (O(n_tets))."""
-    from .fem.element import MASS_RULES, element_mass_weights
+    M-orthonormality spot check on 2 modes (O(n_tets))."""
+    from .fem.element import MASS_RULES
 
     def bad(msg: str) -> ModelFileError:
         return ModelFileError(f"'{path}': {msg}; the file is corrupt or was edited: re-create it with "
@@ -320,31 +320,42 @@ def _check_model(path: Path, a: dict, header: dict) -> tuple[dict, dict]:
     if not isinstance(scalars["meta"], dict):
         raise bad("the header's meta is not a JSON object")
 
-    # M-orthonormality spot check on the first, middle and last modes: W^T M W = I, with M rebuilt
-    # from the stored mesh without assembling it.  Every mass rule's element weights are
-    # w = alpha I + beta 1 1^T, so u^T M v = alpha sum_i m_i u_i.v_i + beta sum_e rho_e V_e S_e(u).S_e(v)
-    # with m_i = sum over the tets at node i of rho V and S_e(u) = the sum of u over the tet's corners.
+    # M-orthonormality spot check on the first and last modes: W^T M W = I, with M rebuilt from the
+    # stored mesh without assembling it (see _ortho_error)
     if k:
-        cols = sorted({0, k - 1})
-        c = len(cols)
-        tT = np.ascontiguousarray(a["tets"].T)                         # (4, m): fast 1-D gathers
-        XT = np.ascontiguousarray(a["rest_positions"].T)               # (3, n)
-        x0 = np.take(XT, tT[0], axis=1)
-        (ax, ay, az), (bx, by, bz), (cx, cy, cz) = (np.take(XT, tT[i], axis=1) - x0 for i in (1, 2, 3))
-        vol = np.abs(ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx))
-        rv = a["tet_density"] * vol / 6.0
-        w = element_mass_weights(scalars["mass_rule"])
-        alpha, beta = float(w[0, 0] - w[0, 1]), float(w[0, 1])
-        WT = np.ascontiguousarray(a["modes"][:, cols].reshape(n, 3 * c).T)  # (3c, n): node i, dof d, mode p
-        G = np.zeros((c, c))
-        if alpha:
-            mi = np.bincount(tT.ravel(), weights=np.tile(rv, 4), minlength=n)
-            Wr = WT.reshape(3, c, n)
-            G += alpha * np.einsum("dpn,dqn->pq", Wr * mi, Wr)
-        if beta:
-            S = sum(np.take(WT, tT[i], axis=1) for i in range(4)).reshape(3, c, -1)
-            G += beta * np.einsum("dpt,dqt->pq", S * rv, S)
-        err = float(np.abs(G - np.eye(c)).max())
+        with np.errstate(all="ignore"):  # absurd values overflow to inf / NaN, which the test below refuses
+            err, cols = _ortho_error(a, n, k, scalars["mass_rule"])
         if not err <= ORTHO_TOL:
             raise bad(f"modes {cols} are not mass-orthonormal (|W^T M W - I| = {err:.3g}, allowed {ORTHO_TOL:g})")
     return a, scalars
+
+
+def _ortho_error(a: dict, n: int, k: int, mass_rule: str) -> tuple[float, list[int]]:
+    """max |W^T M W - I| over the first and last modes (M rebuilt from the mesh, not assembled).
+
+    Every mass rule's element weights are w = alpha I + beta 1 1^T, so
+    u^T M v = alpha sum_i m_i u_i.v_i + beta sum_e rho_e V_e S_e(u).S_e(v), with m_i the sum of rho V
+    over the tets at node i and S_e(u) the sum of u over the tet's corners.
+    """
+    from .fem.element import element_mass_weights
+
+    cols = sorted({0, k - 1})
+    c = len(cols)
+    tT = np.ascontiguousarray(a["tets"].T, dtype=np.int32 if n < 2**31 else np.int64)  # (4, m): fast gathers
+    XT = np.ascontiguousarray(a["rest_positions"].T)                       # (3, n)
+    x0 = np.take(XT, tT[0], axis=1)
+    (ax, ay, az), (bx, by, bz), (cx, cy, cz) = (np.take(XT, tT[i], axis=1) - x0 for i in (1, 2, 3))
+    vol = np.abs(ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx))
+    rv = a["tet_density"] * vol / 6.0
+    w = element_mass_weights(mass_rule)
+    alpha, beta = float(w[0, 0] - w[0, 1]), float(w[0, 1])
+    WT = np.ascontiguousarray(a["modes"][:, cols].reshape(n, 3 * c).T)  # (3c, n): dof d, mode p, node
+    G = np.zeros((c, c))
+    if alpha:
+        mi = np.bincount(tT.ravel(), weights=np.tile(rv, 4), minlength=n)
+        Wr = WT.reshape(3, c, n)
+        G += alpha * np.einsum("dpn,dqn->pq", Wr * mi, Wr)
+    if beta:
+        S = sum(np.take(WT, tT[i], axis=1) for i in range(4)).reshape(3, c, -1)
+        G += beta * np.einsum("dpt,dqt->pq", S * rv, S)
+    return float(np.abs(G - np.eye(c)).max()), cols

@@ -121,12 +121,15 @@ def test_mutated(name):
     @given(st.data())
     def run(data):
         # mutate one file of the set (both .node and .ele sometimes)
+        cases.append(1)
         which = data.draw(st.sets(st.sampled_from(exts), min_size=1))
         for ext, b in files.items():
             (d / f"m{ext}").write_bytes(data.draw(byte_mutation(b, text=text)) if ext in which else b)
         outcome(_read_and_validate, d / f"m{exts[0]}")
 
+    cases: list[int] = []
     run()
+    print(f"[fuzz] {len(cases)} cases")
 
 
 _LINE = st.lists(st.sampled_from(["1", "0", "-1", "3", "4", "10", "nan", "inf", "1e300", "999999999999",
@@ -145,12 +148,15 @@ def test_from_scratch(ext):
     @fuzz_settings(N // 2)
     @given(_TEXT_FILE, _TEXT_FILE)
     def run(a, b):
+        cases.append(1)
         (d / f"m{ext}").write_bytes(a)
         if ext == ".node":
             (d / "m.ele").write_bytes(b)
         outcome(_read_and_validate, d / f"m{ext}")
 
+    cases: list[int] = []
     run()
+    print(f"[fuzz] {len(cases)} cases")
 
 
 _NPZ_ARRAY = st.one_of(
@@ -172,12 +178,15 @@ def test_npz_arrays():
     @given(st.dictionaries(st.sampled_from(["nodes", "tets", "regions", "other"]),
                            st.one_of(_NPZ_ARRAY, st.sampled_from(["good"])), max_size=4))
     def run(arrays):
+        cases.append(1)
         real = {"nodes": good.nodes, "tets": good.tets, "regions": good.tet_regions, "other": np.zeros(1)}
         arrays = {k: (real[k] if isinstance(v, str) else v) for k, v in arrays.items()}
         np.savez(d / "m.npz", **arrays)
         outcome(_read_and_validate, d / "m.npz")
 
+    cases: list[int] = []
     run()
+    print(f"[fuzz] {len(cases)} cases")
 
 
 HUGE = 10**12
