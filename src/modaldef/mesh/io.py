@@ -179,6 +179,11 @@ def _read_meshio(path: Path) -> TetMesh | SurfaceMesh:
     if points.shape[1] != 3:
         raise MeshError(f"mesh file '{path}' has points with {points.shape[1]} coordinates: expected 3 (x, y, z)")
     points = np.ascontiguousarray(points, dtype=np.float64)
+    for i in tet_blocks + tri_blocks:
+        data, need = np.asarray(m.cells[i].data), (4 if i in tet_blocks else 3)
+        if data.ndim != 2 or data.shape[1] < need or not np.issubdtype(data.dtype, np.integer):
+            raise MeshError(f"mesh file '{path}' has {types[i]} cells of shape {data.shape} ({data.dtype}): "
+                            f"expected {need} integer node indices per cell; the file is corrupt, export it again")
 
     if not tet_blocks:
         faces = np.concatenate([np.asarray(m.cells[i].data)[:, :3] for i in tri_blocks]).astype(np.int64)
