@@ -1,7 +1,9 @@
 """Shared pieces of the fuzz suite: byte/text mutations, a per-case time box, the outcome check."""
 from __future__ import annotations
 
+import atexit
 import re
+import shutil
 import signal
 import tempfile
 import threading
@@ -26,6 +28,7 @@ def fuzz_settings(n: int):
 
 
 _WORK = Path(tempfile.mkdtemp(prefix="modaldef-fuzz-"))
+atexit.register(shutil.rmtree, _WORK, ignore_errors=True)
 
 
 def workdir() -> Path:
