@@ -1,4 +1,4 @@
-"""Small file helpers shared by every writer."""
+"""Small file helpers shared by the readers and writers."""
 from __future__ import annotations
 
 import os
@@ -25,3 +25,16 @@ def atomic_savez(path: str | os.PathLike, arrays: dict, compressed: bool = False
             os.unlink(tmp)
         raise
     return path
+
+
+def read_text(path: str | os.PathLike, what: str, fix: str) -> str:
+    """The UTF-8 text of a user's file, or OptionError naming `what` (e.g. "scene file 'a.toml'")
+    and, for a file that is not UTF-8, `fix` (what to do)."""
+    from .errors import OptionError
+
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise OptionError(f"{what} is not UTF-8 text (byte {exc.start}): {fix}") from None
+    except OSError as exc:
+        raise OptionError(f"cannot read {what}: {exc.strerror or exc}; check the path and its permissions") from None

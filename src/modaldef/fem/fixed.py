@@ -8,6 +8,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from ..errors import MeshError, OptionError, _ids
+from ..fileio import read_text
 
 
 def nodes_in_boxes(nodes: np.ndarray, boxes) -> np.ndarray:
@@ -31,13 +32,7 @@ def nodes_in_boxes(nodes: np.ndarray, boxes) -> np.ndarray:
 def read_node_ids(path: str | Path, n_nodes: int) -> np.ndarray:
     """0-based node ids from a text file (whitespace or comma separated, '#' comments)."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        raise OptionError(f"--fix-nodes file '{path}' is not a text file (byte {exc.start} is not UTF-8): "
-                          "write the 0-based node ids as plain text") from None
-    except OSError as exc:
-        raise OptionError(f"cannot read --fix-nodes file '{path}': {exc.strerror or exc}") from None
+    text = read_text(path, f"--fix-nodes file '{path}'", "write the 0-based node ids as plain text")
     tokens = [t for line in text.splitlines() for t in line.split("#", 1)[0].replace(",", " ").split()]
     try:
         ids = np.array([int(t) for t in tokens], dtype=np.int64)

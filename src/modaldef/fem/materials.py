@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import OptionError
+from ..fileio import read_text
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -118,12 +119,7 @@ def check_materials_spec(data, where: str = "materials") -> None:
 def read_materials_toml(path: str | Path) -> dict:
     """Parse and check a materials TOML file (see module docstring); returns the raw dict."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        raise OptionError(f"materials file '{path}' is not UTF-8 text (byte {exc.start}): save it as UTF-8 TOML") from None
-    except OSError as exc:
-        raise OptionError(f"cannot read materials file '{path}': {exc.strerror or exc}") from None
+    text = read_text(path, f"materials file '{path}'", "save it as UTF-8 TOML")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

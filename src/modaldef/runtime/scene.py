@@ -263,7 +263,7 @@ class Scene:
 
         from ..collision.sweep import sweep_bounds
         from .oscillators import rayleigh_gamma
-        from .simulation import _check_damping
+        from .simulation import _check_damping, _check_stiffness_scale
 
         b = self._body(body)
         p = self.modal_parameters(b)
@@ -271,13 +271,7 @@ class Scene:
         if damping is not None:
             p["damping"] = _check_damping(damping)
         if stiffness_scale is not None:
-            try:
-                sv = float(stiffness_scale)
-            except (TypeError, ValueError):
-                sv = np.nan
-            if not (np.isfinite(sv) and sv > 0):
-                raise OptionError(f"stiffness_scale must be a finite number > 0, got {stiffness_scale!r}")
-            p["stiffness_scale"] = sv
+            p["stiffness_scale"] = _check_stiffness_scale(stiffness_scale)
         if n_active_modes is not None:
             try:
                 k = int(n_active_modes)

@@ -10,6 +10,7 @@ import re
 from pathlib import Path
 
 from ..errors import OptionError
+from ..fileio import read_text
 
 try:
     import tomllib
@@ -79,13 +80,7 @@ def read_scene(path) -> dict:
     path = Path(path)
     if not path.is_file():
         raise OptionError(f"scene file '{path}' does not exist")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        raise OptionError(f"scene file '{path}' is not UTF-8 text (byte {exc.start}): save it as UTF-8 "
-                          "(see docs/scenes.md for the format)") from None
-    except OSError as exc:
-        raise OptionError(f"scene file '{path}' cannot be read ({exc.strerror or exc}): check its permissions") from None
+    text = read_text(path, f"scene file '{path}'", "save it as UTF-8 (see docs/scenes.md for the format)")
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

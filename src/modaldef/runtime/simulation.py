@@ -64,6 +64,16 @@ def _check_dt(dt) -> float:
     return dt
 
 
+def _check_stiffness_scale(value) -> float:
+    try:
+        s = float(value)
+    except (TypeError, ValueError):
+        s = np.nan
+    if not (np.isfinite(s) and s > 0):
+        raise OptionError(f"stiffness_scale must be a finite number > 0, got {value!r}")
+    return s
+
+
 def _check_damping(damping) -> tuple[float, float]:
     try:
         ak, am = (float(v) for v in np.asarray(damping, dtype=float).reshape(-1))
@@ -163,13 +173,7 @@ class Simulation:
 
     @stiffness_scale.setter
     def stiffness_scale(self, value) -> None:
-        try:
-            s = float(value)
-        except (TypeError, ValueError):
-            s = np.nan
-        if not (np.isfinite(s) and s > 0):
-            raise OptionError(f"stiffness_scale must be a finite number > 0, got {value!r}")
-        self._scale = s
+        self._scale = _check_stiffness_scale(value)
         self._configure()
 
     @property
