@@ -154,6 +154,7 @@ class Scene:
         self._constraints: list[Constraint] = []
         self._point_sets: dict = {}
         self._modal_params: dict = {}         # set_modal_parameters() per body
+        self._loads_for_acc = None            # the last step's loads with its acceleration-constraint forces
         self._damping0 = [tuple(float(v) for v in (b["damping"] if b["damping"] is not None else m.damping))
                           for b, m in zip(spec["body"], models)]
         self._scripted = []                   # (constraint, path (n, 4) or None, release time or None)
@@ -723,8 +724,6 @@ class Scene:
         out = total(lam, self.state)
         self._loads_for_acc = out
         return out
-
-    _loads_for_acc = None
 
     # ---- state as arrays ---------------------------------------------------------------
     @property

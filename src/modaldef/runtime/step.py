@@ -1,8 +1,11 @@
-"""step(): the one place the runtime stages of a free-body scene are chained.
+"""step(): the one place the runtime stages of a scene (free and anchored bodies) are chained.
 
-    forces -> collision (deformed surfaces, refit trees, contacts, clusters) -> contact: position
-    projection of penetrations -> contact: impulses -> contact/joints: held forces -> oscillators +
-    rigid motion -> collision: swept test of fast pairs, back up to first contact
+    forces (gravity, user loads) -> collision (deformed surfaces, refit trees, contacts,
+    clusters) -> contact: position projection of penetrations -> velocity stage: contact and
+    joint impulses, position constraints given their targets' velocity -> force stage: held
+    contact, joint and position-constraint forces, exact at the end of the sub-step ->
+    oscillators + rigid motion -> joint and constraint velocities settled (RATTLE) ->
+    collision: swept test of fast pairs, back up to first contact
 
 A step of dt may be cut into sub-steps: when a point that was clear at the start of a sub-step
 ends it inside a ground or another body by more than the penetration tolerance, the sub-step is
@@ -12,6 +15,7 @@ pair that could travel more than a third of the thinner one's thickness relative
 over the sub-step (a bound, modaldef.collision.sweep) and whose swept boxes meet is also tested at
 evenly spaced instants inside it, so that thin bodies cannot pass through each other between its
 ends unseen; the first instant that finds a crossing backs the sub-step up the same way.
+An anchored body takes part through its modes only (zero inverse mass and inertia, rigid.state).
 """
 from __future__ import annotations
 
@@ -28,8 +32,8 @@ from ..contact.penalty import penalty_stage
 from ..contact.rows import Rows, contact_rows, row_values
 from ..rigid import quaternion as quat
 from ..rigid.motion import Transitions, advance
-from .targets import impulse_room
 from ..rigid.state import BodySet, State
+from .targets import impulse_room
 
 
 @dataclass(frozen=True)
@@ -112,9 +116,10 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
     """Advance `state` by world.dt.  geom/raw: the geometry and raw contacts of `state` if known
     (the previous step's end); loads: (F, tau, g) user loads held over the step; targets: the
     position constraints (an object with n_rows and rows_at(t) -> Rows from a body point to a
-    world target, the target where the point must be at time t: see Scene), met at the end of
-    every sub-step like joints, by held forces only (no impulse).  Returns (new state, its
-    geometry, its raw contacts, StepInfo)."""
+    world target, the target where the point must be at time t: see Scene and runtime.targets),
+    met at the end of every sub-step like joints, their impulse within dt max_force per row and
+    recorded in StepInfo.constraint_impulses.  Returns (new state, its geometry, its raw
+    contacts, StepInfo)."""
     bodies, cm, tr = world.bodies, world.collision, world.transitions
     solver = get_solver(world.solver)
     info = StepInfo()
