@@ -71,28 +71,33 @@ class FrameCounter:
         self.cls.as_serializable_dict = self.orig
 
 
-def scripted_drag(controller, stop: threading.Event, radius: float, hz: float = 20.0) -> None:
+def scripted_drag(controller, model, stop: threading.Event, radius: float, hz: float = 20.0) -> None:
     """Grab the top of the object and swing the pointer in a circle until `stop` is set."""
-    v = controller.model.render_vertices
+    v = model.render_vertices
     top = v[np.argmax(v[:, 2])]
-    if not controller.drag_start(top):
+    hit, dist = controller.nearest(0, top)
+    if dist > 1e-6:
         raise RuntimeError("could not grab the object")
+    controller.grab(hit)
     t0 = time.perf_counter()
     while not stop.is_set():
         t = time.perf_counter() - t0
-        controller.drag_update(top + radius * np.array([np.cos(2 * t), np.sin(2 * t), 0.3 * np.sin(3 * t)]))
+        controller.drag_to(top + radius * np.array([np.cos(2 * t), np.sin(2 * t), 0.3 * np.sin(3 * t)]))
         stop.wait(1.0 / hz)
-    controller.drag_end()
+    controller.release()
 
 
 def measure(label: str, counts, seconds: float, warmup: float) -> dict:
     from playwright.sync_api import sync_playwright
 
+    from modaldef.viewer.controller import ViewerController
     from modaldef.viewer.server import Viewer
 
     model = sphere_model(counts)
-    viewer = Viewer(model, port=0, fps=60, shadows=False, ground=False).start()
-    counter = FrameCounter("/object/surface")
+    # the model as a one-body scene, in its default (exact, "constraint") drag mode
+    viewer = Viewer(ViewerController.from_model(model), port=0, fps=60, shadows=False, environment=False,
+                    grid=False).start()
+    counter = FrameCounter("/bodies/0")
     c = viewer.controller
     try:
         with sync_playwright() as pw:
@@ -105,22 +110,22 @@ def measure(label: str, counts, seconds: float, warmup: float) -> dict:
                     raise RuntimeError("the browser never connected")
                 time.sleep(0.1)
             stop = threading.Event()
-            drag = threading.Thread(target=scripted_drag, args=(c, stop, 0.05), daemon=True)
+            drag = threading.Thread(target=scripted_drag, args=(c, model, stop, 0.05), daemon=True)
             drag.start()
             time.sleep(warmup)
-            n0, s0, f0, t0 = counter.count, c.sim.steps, viewer.frames_sent, time.perf_counter()
+            n0, s0, f0, t0 = counter.count, c.steps, viewer.frames_sent, time.perf_counter()
             time.sleep(seconds)
-            n1, s1, f1, t1 = counter.count, c.sim.steps, viewer.frames_sent, time.perf_counter()
+            n1, s1, f1, t1 = counter.count, c.steps, viewer.frames_sent, time.perf_counter()
             # Headroom: the same dragged simulation, unthrottled (what the real-time loop could take).
             with c.lock:
                 v = model.render_vertices
                 top = v[np.argmax(v[:, 2])]
-                c.drag_start(top, client=99)
-                c.drag_update(top + [0.05, 0, 0], client=99)
+                c.grab(c.nearest(0, top)[0], client=99)
+                c.drag_to(top + [0.05, 0, 0], client=99)
                 tq = time.perf_counter()
                 c._step(3000)
                 max_rate = 3000 / (time.perf_counter() - tq)
-                c.drag_end(client=99)
+                c.release(client=99)
             stop.set()
             drag.join(5)
             browser.close()

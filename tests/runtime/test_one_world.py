@@ -136,6 +136,33 @@ def test_a_pinned_anchored_body_and_the_simulation_agree():
     np.testing.assert_allclose(a.force, b.force, rtol=1e-5, atol=1e-6 * np.abs(b.force).max())
 
 
+def test_a_dragged_anchored_body_with_nothing_to_touch_steps_as_the_simulation():
+    """With no ground and nothing to collide with, a scene of anchored bodies meets its position
+    constraints by the exact modal solve of paper 3.4.1: step by step the Simulation's, to round-off."""
+    model = modaldef.precompute("beam:0.6,0.06,0.06:12", fix_box=[(-1, -1, -1, 1e-6, 1, 1)], modes=12,
+                                young=1e6, poisson=0.3, density=1000.0, damping=(1e-3, 2.0))
+    pts = Points.nodes([int(np.argmax(model.rest_positions[:, 0])), int(model.n_nodes // 2)])
+    sc = Scene.from_models(model, dt=1e-3, gravity=[0, 0, -9.81])
+    sim = modaldef.Simulation(model, dt=1e-3)
+    sim.set_gravity((0, 0, -9.81))
+    rest = model.rest_positions[pts.ids]
+    a = sc.drag(0, pts, rest)
+    a.max_force = np.inf                          # no approach limit: the target is met every step
+    b = sim.drag(pts, rest)
+    for k in range(1, 301):
+        target = rest + 0.03 * np.sin(2 * np.pi * 2.0 * k * 1e-3) * np.array([0.0, 0.3, 1.0])
+        a.move(target)
+        b.move(target)
+        sc.step()
+        sim.step()
+        np.testing.assert_allclose(sc.point_positions(0, pts), target, rtol=0, atol=1e-12)
+    z_sc, v_sc = sc.modal_state(0)
+    z_sim, v_sim = sim.modal_state()
+    np.testing.assert_allclose(z_sc, z_sim, rtol=0, atol=1e-10 * np.abs(z_sim).max())
+    np.testing.assert_allclose(v_sc, v_sim, rtol=0, atol=1e-10 * np.abs(v_sim).max())
+    np.testing.assert_allclose(a.force, b.force, rtol=0, atol=1e-8 * np.abs(b.force).max())
+
+
 def test_scene_file_pins_drags_and_anchors(tmp_path):
     path = tmp_path / "scene.toml"
     path.write_text("""

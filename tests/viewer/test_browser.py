@@ -66,10 +66,13 @@ def screenshot(page, name):
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
     from modaldef.cli.demo import demo_model
+    from modaldef.viewer.controller import ViewerController
     from modaldef.viewer.server import Viewer
 
     model = demo_model(tmp_path_factory.mktemp("cache"))
-    viewer = Viewer(model, port=0, fps=30, shadows=False, ground=False).start()
+    viewer = Viewer(ViewerController.from_model(model), port=0, fps=30, shadows=False, environment=False,
+                    grid=False).start()
+    viewer.model = model
     pw = sync_api.sync_playwright().start()
     browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
     page = browser.new_page(viewport=VIEWPORT)
@@ -136,8 +139,8 @@ def visible_head_point(viewer, cam):
     facing = np.einsum("ij,ij->i", vertex_normals(v, m.render_faces), to_cam)
     head = v[:, 0] > 0.5 * v[:, 0].max()
     for i in np.argsort(-(facing * head)):
-        hit = c.pick_ray(cam.position, v[i] - cam.position)
-        if hit is not None and np.linalg.norm(hit[1] - v[i]) < 1e-3:
+        hit = c.pick(cam.position, v[i] - cam.position)
+        if hit is not None and np.linalg.norm(hit.position - v[i]) < 1e-3:
             return v[i]
     raise AssertionError("no visible point on the head")
 
@@ -154,26 +157,33 @@ def test_mouse_drag_pulls_the_object_along(session):
     for k in range(1, 11):
         page.mouse.move(u, v - rise * k / 10)
         time.sleep(0.08)
-    assert wait_for(lambda: c.drags, timeout=10), "the drag never started on the server"
-    d = next(iter(c.drags.values()))
-    # Held: the grabbed point rises to where the pointer is (screen-up is world-up here).
-    moved = wait_for(lambda: (c.sim.point_position(d.point) - grab)[2] > 0.05 or None, timeout=10)
-    assert moved, c.sim.point_position(d.point) - grab
-    now = c.sim.point_position(d.point)
-    (u2, v2), = project(cam, now)[0]
-    assert v - v2 > 0.6 * rise and abs(u2 - u) < 0.25 * rise
-    disp = np.asarray(viewer.mesh.vertices) - rest        # what was sent to the browser
+    assert wait_for(lambda: c.grabs, timeout=10), "the drag never started on the server"
+    d = next(iter(c.grabs.values()))
+    assert d.body == 0 and c.drag_mode == "constraint"
+    # Held: the grabbed point rises up the screen to where the pointer is.
+    import viser.transforms as tf
+
+    screen_up = -tf.SO3(np.asarray(cam.wxyz)).as_matrix()[:, 1]      # camera +y is down the screen
+    def risen():
+        p = c.point_position(0, d.point)
+        (u2, v2), = project(cam, p)[0]
+        return (v - v2 > 0.6 * rise and abs(u2 - u) < 0.25 * rise) or None
+
+    # (the exact drag's approach is acceleration-capped: it takes a fraction of a second)
+    assert wait_for(risen, timeout=10), project(cam, c.point_position(0, d.point))[0] - [u, v]
+    assert (c.point_position(0, d.point) - grab) @ screen_up > 0.05
+    disp = np.asarray(viewer.meshes[0].vertices) - rest   # what was sent to the browser
     near = np.linalg.norm(rest - grab, axis=1) < 0.05
-    assert disp[near, 2].mean() > 0.04                   # the head went up with it
+    assert (disp[near] @ screen_up).mean() > 0.04        # the head went up the screen with it
     tail = rest[:, 0] < 0                                 # the far half, anchored by the feet, moves less
     assert np.linalg.norm(disp[tail], axis=1).mean() < 0.5 * np.linalg.norm(disp[near], axis=1).mean()
     time.sleep(0.5)
     screenshot(page, "demo_mid_drag.png")
     page.mouse.up()
-    assert wait_for(lambda: not c.drags, timeout=10), "the drag never ended on the server"
+    assert wait_for(lambda: not c.grabs, timeout=10), "the drag never ended on the server"
     # Released: it rings down.
-    e0 = c.sim.energy()
-    assert wait_for(lambda: c.sim.energy() < 0.5 * e0, timeout=10)
+    e0 = c.scene.energy()
+    assert wait_for(lambda: c.scene.energy() < 0.5 * e0, timeout=10)
 
 
 def test_gui_control_changes_its_parameter(session):
@@ -182,12 +192,12 @@ def test_gui_control_changes_its_parameter(session):
     assert not c.paused
     page.get_by_label("Paused").check()
     assert wait_for(lambda: c.paused, timeout=10)
-    t = c.sim.time
+    t = c.scene.time
     time.sleep(0.3)
-    assert c.sim.time == t                             # the clock stopped
+    assert c.scene.time == t                           # the clock stopped
     page.get_by_role("button", name="Step one frame").click()
-    assert wait_for(lambda: c.sim.time > t, timeout=10)
-    assert c.sim.time == pytest.approx(t + c.steps_per_frame * c.dt)
+    assert wait_for(lambda: c.scene.time > t, timeout=10)
+    assert c.scene.time == pytest.approx(t + c.steps_per_frame * c.dt)
     page.get_by_label("Paused").uncheck()
     assert wait_for(lambda: not c.paused, timeout=10)
     screenshot(page, "gui.png")

@@ -36,13 +36,13 @@ color = [0.15, 0.35, 0.95]
 
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
-    from modaldef.viewer.scene_controller import SceneController
-    from modaldef.viewer.scene_server import SceneViewer
+    from modaldef.viewer.controller import ViewerController
+    from modaldef.viewer.server import Viewer
 
     path = tmp_path_factory.mktemp("scene") / "scene.toml"
     path.write_text(SCENE)
     # No shadows, no environment map: software WebGL would spend seconds on its first frame.
-    viewer = SceneViewer(SceneController.from_toml(path), port=0, fps=30, shadows=False, environment=False).start()
+    viewer = Viewer(ViewerController.from_toml(path), port=0, fps=30, shadows=False, environment=False).start()
     pw = sync_api.sync_playwright().start()
     browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
     page = browser.new_page(viewport=VIEWPORT)

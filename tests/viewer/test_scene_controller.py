@@ -18,7 +18,7 @@ import pytest
 import modaldef
 from modaldef.errors import OptionError
 from modaldef.rigid import quaternion as quat
-from modaldef.viewer.scene_controller import MAX_ACCEL, POKE_SPEED, SceneController
+from modaldef.viewer.controller import MAX_ACCEL, POKE_SPEED, ViewerController
 
 BOX = "box:0.2,0.2,0.2:2,2,2"          # 0.2 m cube, 26 surface vertices, 6 modes: fast to step
 REST_Z = 0.1005                          # its centre just above the ground (0.5 mm clear)
@@ -33,19 +33,19 @@ def scene_dict(*, gravity=True, ground=True, density=1000.0, position=(0.0, 0.0,
     return d
 
 
-def controller(**kw) -> SceneController:
+def controller(**kw) -> ViewerController:
     spec = scene_dict(**kw)
-    return SceneController(lambda: modaldef.Scene.from_dict(spec))
+    return ViewerController(lambda: modaldef.Scene.from_dict(spec))
 
 
-def run_for(c: SceneController, seconds: float, tick: float = 0.02) -> None:
+def run_for(c: ViewerController, seconds: float, tick: float = 0.02) -> None:
     """Advance simulated time by `seconds` in display-sized ticks, as the simulation thread does but
     without its wall-time budget (so that a loaded machine cannot change the result)."""
     for _ in range(round(seconds / tick)):
         c.advance(tick, budget=math.inf)
 
 
-def grab_top(c: SceneController, xy=(0.03, 0.02)):
+def grab_top(c: ViewerController, xy=(0.03, 0.02)):
     """Grab the top face of body 0 by a ray straight down through (x, y); the camera looks along +y."""
     x = c.scene.body_positions[0]
     hit = c.pick([x[0] + xy[0], x[1] + xy[1], 1.0], [0, 0, -1])
@@ -162,7 +162,7 @@ def test_pause_single_step_and_reset_restore_the_start():
 def test_reset_reads_the_file_again_and_survives_a_broken_one(tmp_path):
     path = tmp_path / "s.toml"
     path.write_text(f'dt = 0.002\n[[body]]\nshape = "{BOX}"\nmodes = 4\nposition = [0, 0, 1]\n')
-    c = SceneController.from_toml(path)
+    c = ViewerController.from_toml(path)
     assert c.dt == 0.002 and c.source == "s.toml"
     path.write_text(path.read_text().replace("[0, 0, 1]", "[0, 0, 2]"))
     assert c.reset() and c.scene.body_positions[0, 2] == 2.0
@@ -171,9 +171,9 @@ def test_reset_reads_the_file_again_and_survives_a_broken_one(tmp_path):
     assert not c.reset()                                    # the running scene is kept
     assert "modez" in c.last_error and c.sim_time > 0 and c.describe()["error"] == c.last_error
     path.write_text(path.read_text().replace("modez", "modes"))
-    assert SceneController.from_toml(path, dt=5e-4).dt == 5e-4   # --dt overrides the file's
+    assert ViewerController.from_toml(path, dt=5e-4).dt == 5e-4   # --dt overrides the file's
     with pytest.raises(OptionError, match="--dt"):
-        SceneController.from_toml(path, dt=0)
+        ViewerController.from_toml(path, dt=0)
 
 
 def test_gravity_switch():
@@ -197,7 +197,7 @@ def test_gravity_switch():
 class SimThread:
     """The server's simulation loop (advance by the wall time since the last tick, 250 ticks/s)."""
 
-    def __init__(self, c: SceneController):
+    def __init__(self, c: ViewerController):
         self.c, self.stop = c, threading.Event()
         self.thread = threading.Thread(target=self._loop)
 
@@ -334,7 +334,7 @@ def test_shift_click_pins_a_point_and_clicking_the_pin_removes_it():
 def test_an_anchored_body_is_drawn_and_pulled():
     beam = {"shape": "beam:0.6,0.06,0.06:12", "fix_box": [[-1, -1, -1, 1e-6, 1, 1]], "young": 1e6, "modes": 10,
             "position": [0, 0, 0.5], "damping": [1e-3, 2.0]}
-    c = SceneController(lambda: modaldef.Scene.from_dict({"dt": 1e-3, "gravity": [0, 0, 0], "body": [beam]}))
+    c = ViewerController(lambda: modaldef.Scene.from_dict({"dt": 1e-3, "gravity": [0, 0, 0], "body": [beam]}))
     assert c.describe()["n_anchored"] == 1 and len(c.frame().vertices[0]) > 0
     x0 = c.scene.body_positions
     hit = c.pick([0.58, 0.03, 1.0], [0, 0, -1])

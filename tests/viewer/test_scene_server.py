@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 import viser.transforms as tf
 
-from modaldef.viewer.scene_controller import SceneController
-from modaldef.viewer.scene_server import SceneViewer, rotation_to
+from modaldef.viewer.controller import ViewerController
+from modaldef.viewer.server import Viewer, rotation_to
 
 BOX = "box:0.2,0.2,0.2:2,2,2"
 TWO = f"""title = "two boxes"
@@ -50,7 +50,7 @@ def scene_file(tmp_path):
 
 @pytest.fixture
 def viewer(scene_file):
-    v = SceneViewer(SceneController.from_toml(scene_file), port=0, fps=60, shadows=False).start()
+    v = Viewer(ViewerController.from_toml(scene_file), port=0, fps=60, shadows=False).start()
     yield v
     v.stop()
 
@@ -134,7 +134,7 @@ def test_gui_widgets_drive_the_controller(viewer, scene_file):
 
 
 def test_stops_cleanly(scene_file):
-    v = SceneViewer(SceneController.from_toml(scene_file), port=0).start()
+    v = Viewer(ViewerController.from_toml(scene_file), port=0).start()
     port = v.server.get_port()
     threads = list(v._threads)
     v.stop()
@@ -157,6 +157,6 @@ def test_exposed_host_warns(scene_file):
 
     with warnings.catch_warnings(record=True) as w:
         warnings.simplefilter("always")
-        v = SceneViewer(SceneController.from_toml(scene_file), host="0.0.0.0", port=0).start()
+        v = Viewer(ViewerController.from_toml(scene_file), host="0.0.0.0", port=0).start()
         v.stop()
     assert any(issubclass(x.category, ModaldefWarning) and "anyone" in str(x.message) for x in w)

@@ -1,8 +1,9 @@
 """`modaldef view MODEL | SCENE.toml`: poke, pull and pin a model, or run a scene live, in the browser.
 
-MODEL is a model file from `modaldef precompute`, or a mesh / built-in shape, which is
-precomputed on the fly with the precompute options given here.  SCENE.toml is a free-body scene
-(docs/scenes.md): its bodies fall, collide and can be grabbed and thrown with the mouse.
+One viewer for both: a model is a one-body scene.  MODEL is a model file from `modaldef
+precompute`, or a mesh / built-in shape, which is precomputed on the fly with the precompute
+options given here.  SCENE.toml is a scene of free and anchored bodies (docs/scenes.md): its
+bodies fall, collide and can be grabbed, thrown, pinned and poked with the mouse.
 """
 from __future__ import annotations
 
@@ -119,11 +120,13 @@ def _run_viewer(viewer, args) -> int:
 
 
 def serve(model, args, title: str) -> int:
-    """Run the viewer on `model` until Ctrl-C (or --duration); prints the URL."""
+    """Run the viewer on `model` (a one-body scene) until Ctrl-C (or --duration); prints the URL."""
+    from ..viewer.controller import ViewerController
     from ..viewer.server import Viewer
 
     dt = MODEL_DT if args.dt is None else args.dt
-    viewer = Viewer(model, host=args.host, port=args.port, dt=dt, fps=args.frame_rate, title=title)
+    controller = ViewerController.from_model(model, dt=dt, name=title)
+    viewer = Viewer(controller, host=args.host, port=args.port, fps=args.frame_rate, title=title)
     return _run_viewer(viewer, args)
 
 
@@ -138,8 +141,8 @@ def _precompute_options_given(args) -> list[str]:
 def serve_scene(source: str, args) -> int:
     """Run the scene file `source` live in the browser until Ctrl-C (or --duration); prints the URL."""
     from ..runtime.scenefile import read_scene
-    from ..viewer.scene_controller import SceneController
-    from ..viewer.scene_server import SceneViewer
+    from ..viewer.controller import ViewerController
+    from ..viewer.server import Viewer
 
     given = _precompute_options_given(args)
     if given:
@@ -147,8 +150,8 @@ def serve_scene(source: str, args) -> int:
                           f"set them per [[body]] in '{source}' (see docs/scenes.md)")
     spec = read_scene(source)                     # a bad file says what is wrong before anything else
     print(f"building scene {source} ({len(spec['body'])} bodies) ...", file=sys.stderr, flush=True)
-    controller = SceneController.from_toml(source, dt=args.dt)
-    viewer = SceneViewer(controller, host=args.host, port=args.port, fps=args.frame_rate)
+    controller = ViewerController.from_toml(source, dt=args.dt)
+    viewer = Viewer(controller, host=args.host, port=args.port, fps=args.frame_rate)
     return _run_viewer(viewer, args)
 
 

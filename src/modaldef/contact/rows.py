@@ -60,6 +60,8 @@ class Rows:
         parts = [p for p in parts if p is not None and len(p)]
         if not parts:
             return empty_rows()
+        if len(parts) == 1:
+            return parts[0]             # rows are never changed in place: share it (and its caches)
         return Rows(*(np.concatenate([getattr(p, f) for p in parts]) for f in _FIELDS))
 
     def take(self, idx) -> "Rows":

@@ -367,6 +367,12 @@ class Scene:
             self._once = None
             self.n_steps += 1
 
+    def _geometry(self):
+        """The collision geometry of the current state (computed when a step did not need it)."""
+        if self._geom is None:
+            self._geom = geometry(self.bodies, self.collision, self.state)
+        return self._geom
+
     def _aim(self, c: Constraint) -> None:
         """This step's goal of a position constraint: its target, or the next point of an
         approach within max_force / mass where the target is out of reach (runtime.targets)."""
@@ -408,7 +414,7 @@ class Scene:
         p = np.asarray(point, float)
         if p.shape != (3,) or not np.all(np.isfinite(p)):
             raise OptionError(f"a world point must be 3 finite numbers [m], got {point!r}")
-        sp, _ = nearest_surface_point(p, self._geom.verts[b], self.bodies.bodies[b].faces)
+        sp, _ = nearest_surface_point(p, self._geometry().verts[b], self.bodies.bodies[b].faces)
         return Points.surface([sp.face], sp.bary[None])
 
     def _point_set(self, body: int, points) -> PointSet:
@@ -803,7 +809,7 @@ class Scene:
 
     def surface_positions(self, body: int = 0) -> np.ndarray:
         """(n_render_b, 3) world positions of body `body`'s deformed render surface [m] (a copy)."""
-        return self._geom.verts[self._body(body)].copy()
+        return self._geometry().verts[self._body(body)].copy()
 
     def vertices(self, body: int = 0) -> np.ndarray:
         """The same as :meth:`surface_positions` (the name of the output file's arrays)."""
@@ -849,7 +855,7 @@ class Scene:
         grounds; an anchored body's fixed vertices are left out: they never move)."""
         out = np.inf
         for g in self.collision.grounds:
-            for b, V in enumerate(self._geom.verts):
+            for b, V in enumerate(self._geometry().verts):
                 body = self.bodies.bodies[b]
                 if body.anchored:
                     V = V[body.movable]

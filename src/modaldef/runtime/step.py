@@ -16,6 +16,11 @@ over the sub-step (a bound, modaldef.collision.sweep) and whose swept boxes meet
 evenly spaced instants inside it, so that thin bodies cannot pass through each other between its
 ends unseen; the first instant that finds a crossing backs the sub-step up the same way.
 An anchored body takes part through its modes only (zero inverse mass and inertia, rigid.state).
+A world where nothing can touch (one body, or bodies that do not collide, and no grounds) skips
+the collision stages (its geometry is left to whoever asks: None); with no joints and no position
+constraints either, the step is forces -> oscillators + rigid motion; if its bodies are all
+anchored, position constraints are met by the exact modal solve of paper 3.4.1
+(modal_targets_step) unless a force bound binds.
 """
 from __future__ import annotations
 
@@ -29,7 +34,7 @@ from ..collision.sweep import swept_pairs, travel_bounds
 from ..contact.constraint import force_stage, project_penetrations, settle_equalities, velocity_stage
 from ..contact.lcp import get_solver
 from ..contact.penalty import penalty_stage
-from ..contact.rows import Rows, contact_rows, row_values
+from ..contact.rows import Rows, _points, contact_rows, row_values
 from ..rigid import quaternion as quat
 from ..rigid.motion import Transitions, advance
 from ..rigid.state import BodySet, State
@@ -96,6 +101,11 @@ def external_forces(world: World, state: State, extra=None):
     return F, tau, g
 
 
+def can_touch(world: World) -> bool:
+    """Whether contact can happen at all: a ground, or body pairs that collide."""
+    return bool(world.collision.grounds) or (bool(world.collision.body_pairs) and world.bodies.n_bodies > 1)
+
+
 def _add(a, b):
     return a[0] + b[0], a[1] + b[1], a[2] + b[2]
 
@@ -121,6 +131,19 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
     recorded in StepInfo.constraint_impulses.  Returns (new state, its geometry, its raw
     contacts, StepInfo)."""
     bodies, cm, tr = world.bodies, world.collision, world.transitions
+    touch = can_touch(world)
+    if not touch and world.joint_rows is None:
+        if targets is None:
+            # nothing can touch anything: the forces and the closed-form motion are the whole step
+            # (the collision geometry is left to whoever asks for it: None)
+            new = advance(bodies, tr, state, world.dt, *external_forces(world, state, loads),
+                          inertial=world.inertial_loads)
+            new.time = state.time + world.dt
+            return new, None, None, StepInfo(n_substeps=1)
+        if bool(np.all(bodies.anchored)):
+            got = modal_targets_step(world, state, loads, targets)
+            if got is not None:
+                return got
     solver = get_solver(world.solver)
     info = StepInfo()
     nj = 0 if world.joint_rows is None else len(world.joint_rows)
@@ -135,7 +158,9 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
                 and bodies.n_bodies > 1)
     for sub in range(world.max_substeps):
         info.n_substeps += 1
-        if geom is None:
+        if not touch:                                                           # nothing to collide
+            geom, raw = None, Contacts.empty()
+        if geom is None and touch:
             geom = geometry(bodies, cm, state)                                  # collision: refit
         if raw is None:
             raw = detect(bodies, cm, geom, world.margin)                        # collision: contacts
@@ -192,8 +217,11 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
             total = _add(ext, cf)
             if new is None:
                 new = advance(bodies, tr, start, h, *total, inertial=world.inertial_loads)  # oscillators + rigid
-            geom1 = geometry(bodies, cm, new)                                   # collision at the end
-            raw1 = detect(bodies, cm, geom1, world.margin)
+            if touch:
+                geom1 = geometry(bodies, cm, new)                               # collision at the end
+                raw1 = detect(bodies, cm, geom1, world.margin)
+            else:
+                geom1, raw1 = None, Contacts.empty()
             deep = raw1.take(raw1.gap < -world.penetration_tolerance)
             if sweeping:
                 swept = _swept_crossing(world, state, start, h, total, geom, geom1)   # collision: sweep
@@ -257,6 +285,8 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
         if h_left <= 1e-12 * world.dt or last:
             break           # out of sub-steps: the rest of dt is dropped, nothing crosses
     state.time = t_end
+    if not touch:
+        return state, None, None, info
     if geom is None:
         geom = geometry(bodies, cm, state)
     if raw is None:
@@ -265,6 +295,57 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
     info.n_contacts = int(np.sum(info.contacts.gap < world.penetration_tolerance)) if len(raw) else 0
     info.max_penetration = float(max(0.0, -raw.gap.min())) if len(raw) else 0.0
     return state, geom, raw, info
+
+
+def modal_targets_step(world: World, state: State, loads, targets):
+    """The step of a world of anchored bodies that cannot touch, with position constraints: the
+    exact discrete form of paper 3.4.1 (as Simulation's).  Held forces f (n_rows,) at the points,
+    one per row, put every point on its target at the end of the step: with J (n_rows, n_modes)
+    the rows' modal Jacobian (fixed: anchored frames do not turn) and G the modal position gain of
+    the exact transition, J G J^T f = target - (where the points go without f), solved in the least-
+    squares sense (rows at fixed nodes, or redundant ones, take no force).  Returns (state, None,
+    None, StepInfo), or None when a row's force would exceed its bound (max_force): the general
+    step (bounded force stage) takes over then."""
+    bodies, tr = world.bodies, world.transitions(world.dt)
+    h = world.dt
+    rows = targets.rows_at(state.time + h)
+    F, tau, g = external_forces(world, state, loads)
+    modal = state.modal
+    free = tr.col_z * modal[0] + tr.col_v * modal[1] + tr.hold * g         # (2, n_modes) without f
+    # J, the rows' rest values and the pseudoinverse of J G J^T depend on the points and the
+    # transition only (anchored frames stay put): kept with the transitions, by the targets' key
+    cache = world.transitions.__dict__.setdefault("_modal_targets", {})
+    key = (getattr(targets, "key", None), h)
+    got = cache.get(key) if key[0] is not None else None
+    if got is None:
+        J = np.zeros((len(rows), modal.shape[1]))
+        rest = np.zeros(len(rows))                                          # d . p(z = 0)
+        for b, sel, X, Bp in _points(bodies, rows, 0):
+            R = quat.to_matrix(state.orientation[b])
+            d_local = rows.direction[sel] @ R                               # R^T d per row
+            J[sel, bodies.modes_of(b)] = np.einsum("ri,rik->rk", d_local, Bp)
+            rest[sel] = np.einsum("ri,ri->r", d_local, X) + rows.direction[sel] @ state.position[b]
+        # least squares: rows at fixed nodes, or redundant ones, take no force
+        K_pinv = np.linalg.pinv((J * tr.hold[0]) @ J.T, rcond=1e-12, hermitian=True)
+        got = (J, rest, K_pinv)
+        if key[0] is not None:
+            cache[key] = got
+            if len(cache) > 8:
+                cache.pop(next(iter(cache)))
+    J, rest, K_pinv = got
+    resid = rest - np.einsum("ri,ri->r", rows.direction, rows.world_b) + J @ free[0]   # d . (p - target)
+    f = -(K_pinv @ resid)
+    if np.any(f < rows.lower) or np.any(f > rows.upper):
+        return None
+    gc = J.T @ f
+    new_modal = free + tr.hold * gc
+    new = State(state.time + h, state.position.copy(), state.orientation.copy(), state.velocity.copy(),
+                state.angular_momentum.copy(), new_modal)
+    if bodies.active is not None:
+        new.modal[:, ~bodies.active] = 0.0
+    info = StepInfo(n_substeps=1, constraint_impulses=h * f)
+    targets.used += h * f
+    return new, None, None, info
 
 
 def _settle(state: State) -> float:

@@ -43,8 +43,18 @@ class PointSet:
         return int(self.pts.shape[0])
 
     def rows(self, targets: np.ndarray | None = None, max_force: float = np.inf) -> Rows:
-        """3k rows (point-major: x, y, z of point 0, ...) from the points to world targets (k, 3),
-        multipliers (forces along the world axes [N]) within +-max_force."""
+        """3k rows (point-major: x, y, z of point 0, ...) from the points to world targets (k, 3)
+        (None: the origin; these are kept per max_force and reused), multipliers (forces along
+        the world axes [N]) within +-max_force."""
+        if targets is None:
+            cache = self.__dict__.setdefault("_rows_by_force", {})
+            got = cache.get(float(max_force))
+            if got is None:
+                got = cache[float(max_force)] = self._rows(None, max_force)
+            return got
+        return self._rows(targets, max_force)
+
+    def _rows(self, targets, max_force: float) -> Rows:
         k = len(self)
         pts = np.repeat(self.pts, 3, axis=0)
         w = np.repeat(self.w, 3, axis=0)
@@ -64,6 +74,8 @@ class PositionTargets:
         self.constraints = list(constraints)
         self.t0, self.t1 = float(t0), float(t1)
         self.base = Rows.concatenate([c._set.rows(max_force=c.max_force) for c in self.constraints])
+        # what the rows' Jacobians depend on (the step function caches them by it)
+        self.key = tuple((c._set, float(c.max_force)) for c in self.constraints)
         self.start = np.concatenate([np.repeat(c._start, 3, axis=0) for c in self.constraints])
         self.end = np.concatenate([np.repeat(c._goal, 3, axis=0) for c in self.constraints])
         self.n_rows = len(self.base)

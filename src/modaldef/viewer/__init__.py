@@ -1,26 +1,22 @@
-"""Browser viewer: poke, pull and pin a modal model, or grab and throw a scene's bodies, in real time (viser).
+"""Browser viewer: one viewer for models and scenes (a model is a one-body scene).  Poke, pull,
+pin, grab and throw free and anchored bodies in real time (viser).
 
-:class:`ViewerController` (one model) and :class:`SceneController` (a free-body scene) hold the
-interaction logic and need no browser; :class:`Viewer` and :class:`SceneViewer` serve them with
-viser.  ``modaldef view MODEL|SCENE.toml`` and ``modaldef demo`` use these.
+:class:`ViewerController` holds the interaction logic over a live :class:`modaldef.Scene` and
+needs no browser; :class:`Viewer` serves it with viser.  ``modaldef view MODEL|SCENE.toml`` and
+``modaldef demo`` use these.
 """
 from __future__ import annotations
 
 from .controller import ViewerController
 from .picking import SurfacePoint
-from .scene_controller import SceneController
 
-__all__ = ["Viewer", "SceneViewer", "ViewerController", "SceneController", "SurfacePoint"]
+__all__ = ["Viewer", "ViewerController", "SurfacePoint"]
 
 
 def __getattr__(name):
-    # The servers import viser; keep `import modaldef.viewer` light for controller-only use.
+    # The server imports viser; keep `import modaldef.viewer` light for controller-only use.
     if name == "Viewer":
         from .server import Viewer
 
         return Viewer
-    if name == "SceneViewer":
-        from .scene_server import SceneViewer
-
-        return SceneViewer
     raise AttributeError(name)

@@ -1,10 +1,22 @@
-"""ViewerController: everything the viewer does, without a browser.
+"""ViewerController: a scene (free and anchored bodies; a model is a one-body scene) run live, and
+everything the viewer does, without a browser.
 
-The viser callbacks (see :mod:`modaldef.viewer.server`) only translate events into calls of
-this object's methods, so tests drive drag, pin, poke, release and every GUI parameter by
-calling them directly.  The controller owns the interaction state (drags, pins, parameters,
-the mode explorer) and a :class:`~modaldef.viewer.sim_adapter.SimAdapter`; one lock makes it
-safe to call from viser's callback threads, the simulation thread and the frame thread.
+The viser glue (:mod:`modaldef.viewer.server`) only turns events into calls of this object's
+methods, so tests drive grab, drag, throw, poke, pin, pause, step, reset, the real-time clock, the
+display switches and the mode explorer by calling them directly.  One lock makes it safe to call from viser's callback threads, the
+simulation thread and the frame thread; the simulation takes it one short chunk of steps at a
+time, so a frame or a click never waits long.
+
+Grab: the picked surface point (a face and barycentric weights of the body's render surface: the
+same material point however the body moves and deforms) is pulled towards the pointer's point on
+a plane facing the camera through the grab point by a spring-damper force held on the body
+(Scene.hold_force), updated before every step.  Its stiffness is the body's mass times omega^2:
+omega = 2 pi grab_hz for a free body, so light and heavy bodies follow alike, and the body's first
+mode omega_1 x grab_hz / GRAB_HZ for an anchored one, so that at the default the spring is about as
+stiff as the object seen from one point; it is capped at the body's weight times MAX_ACCEL / g.  A release removes the force: the body keeps the velocity it has (a throw).
+In the "constraint" drag mode the grabbed point is instead dragged exactly (Scene.drag: after
+each step it is at the gliding target, to round-off) on free and anchored bodies alike.
+Shift-click (or the pin click tool) pins the clicked surface point where it is (Scene.pin).
 """
 from __future__ import annotations
 
@@ -12,65 +24,38 @@ import math
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from ..errors import OptionError
-from ..model import ModalModel
+from ..rigid import quaternion as quat
+from ..runtime.points import Points
 from .picking import SurfacePoint, nearest_surface_point, ray_point_distance, ray_triangles, vertex_faces
-from .sim_adapter import SimAdapter
 
 DRAG_MODES = ("constraint", "spring")
 CLICK_TOOLS = ("poke", "pin")
 PIN_MODIFIER = "shift"
-DRAG_TAU = 0.02  # [s] pointer events come at ~20 Hz: the drag target glides between them
-CHUNK = 0.004  # [s] of simulated time between drag-target updates
 
-
-@dataclass
-class Pin:
-    """A pinned surface point held at `position` (3,); `handle` is the simulation's constraint."""
-
-    pin_id: int
-    point: SurfacePoint
-    position: np.ndarray
-    handle: int
-
-
-@dataclass
-class Drag:
-    """One client's drag: the grabbed point, the pointer offset and the simulation handle."""
-
-    point: SurfacePoint
-    offset: np.ndarray  # grabbed point minus the pointer position at the start
-    handle: int
-    mode: str
-    target: np.ndarray  # where the pointer asks the point to be
-    applied: np.ndarray  # the target in the simulation: follows `target`, smoothed over DRAG_TAU
-
-
-@dataclass
-class Frame:
-    """What one drawn frame needs: positions and whatever overlays are on."""
-
-    render_positions: np.ndarray  # (n_render_vertices, 3) float32
-    displacement: np.ndarray | None  # (n_render_vertices,) float32 [m] when colouring is on
-    node_positions: np.ndarray | None  # (n_nodes, 3) float32 when the tet mesh is shown
-    pins: list[tuple[int, np.ndarray]]  # (pin id, position (3,))
-    drag_targets: list[np.ndarray]
-    sim_time: float
-    serial: int  # increases whenever the drawn state changed
+GRAB_HZ = 3.0          # [Hz] natural frequency of a grabbed body on the grab spring
+GRAB_ZETA = 0.7        # damping ratio of the grab spring (on the point's velocity relative to the target's)
+GRAB_SPIN = 0.25       # angular damping while grabbed, x (2 pi grab_hz) [1/s]: a dangling body stops spinning
+MAX_ACCEL = 50.0       # [m/s^2] the grab force is capped at mass x this
+POKE_SPEED = 0.5       # [m/s] a poke of strength 1 on a free body is an impulse of mass x this
+POKE_RING = 0.02       # ... on an anchored one, mass x size x omega_1 x this: it rings at a few % of its size
+DRAG_TAU = 0.02        # [s] pointer events come at ~20 Hz: the spring's target glides between them
+CHUNK_WALL = 0.008     # [s] the simulation holds the lock at most about this long at a time
+YIELD = 2e-4           # [s] pause between chunks, so that other threads get the lock
 
 
 @dataclass
 class Stats:
-    """Live figures shown in the stats panel."""
+    """Live figures shown in the stats panel (rates over windows of half a second)."""
 
     steps_per_s: float = 0.0
     real_time_factor: float = 0.0
     frame_ms: float = 0.0
     frames_per_s: float = 0.0
-    energy: float = 0.0
     _win_t: float = field(default_factory=time.perf_counter)
     _win_steps: int = 0
     _win_sim: float = 0.0
@@ -103,63 +88,192 @@ class Stats:
         self._win_steps, self._win_sim, self._win_frames = 0, 0.0, 0
 
 
-class ViewerController:
-    """Interaction logic over one model.
+@dataclass
+class Hit:
+    """A picked point: body, render face, barycentric weights (3,), world position (3,), ray parameter."""
 
-    model: a ModalModel; dt [s]: fixed simulation step; max_lag [s]: the most wall time the
-    simulation catches up in one go (beyond it, it falls behind real time instead of stalling).
+    body: int
+    face: int
+    bary: np.ndarray
+    position: np.ndarray
+    t: float = 0.0
+
+
+@dataclass
+class Grab:
+    """One client's grab of a body.
+
+    body, point (face + barycentric weights on the body's render surface), local (3,): the grabbed
+    point in the body frame at the grab (relative to the centre of mass); plane: (point, unit normal)
+    the pointer moves on; offset: grabbed point minus the pointer at the start; target: where the
+    pointer asks the point to be; applied / applied_vel: the target the spring pulls to, gliding
+    towards `target` over DRAG_TAU, and its velocity; force: the last force held [N]."""
+
+    body: int
+    point: SurfacePoint
+    local: np.ndarray
+    plane_point: np.ndarray
+    plane_normal: np.ndarray
+    offset: np.ndarray
+    target: np.ndarray
+    applied: np.ndarray
+    applied_vel: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    force: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    handle: object = None        # the scene's HeldForce of the spring (made at the first step)
+    constraint: object = None    # the scene's drag Constraint in the "constraint" drag mode
+
+
+@dataclass
+class Frame:
+    """What one drawn frame needs."""
+
+    vertices: list[np.ndarray]               # per body (n_render_b, 3) float32 world positions
+    grabs: list[tuple[np.ndarray, np.ndarray]]  # (grabbed point, target) per grab
+    sim_time: float
+    serial: int                              # increases whenever the drawn state changed
+    generation: int                          # increases on every reset (a new scene)
+    pins: list = field(default_factory=list)  # (pin id, world position (3,)) per pin
+    displacement: list | None = None         # per body (n_render_b,) float32 elastic displacement [m]
+    node_positions: list | None = None       # per body (n_nodes_b, 3) float32, when tets are shown
+
+
+class ViewerController:
+    """Interaction logic over a live :class:`modaldef.Scene`.
+
+    build: a callable returning a fresh Scene (it is called again by reset()); source: the scene
+    file's or model's name, for messages; max_lag [s]: the most wall time caught up in one advance()
+    (beyond it the simulation runs slower than real time instead of piling up lag); gravity_on:
+    start with the scene's gravity on (else weightless until switched on); drag_mode: the initial
+    drag mode (default "constraint" when every body is anchored, else "spring").
+    Build one with :meth:`from_toml` (a scene file) or :meth:`from_model` (one model).
     """
 
-    def __init__(self, model: ModalModel, dt: float = 1e-3, max_lag: float = 0.05):
+    def __init__(self, build, source: str = "scene", max_lag: float = 0.05, gravity_on: bool = True,
+                 drag_mode: str | None = None):
+        if not callable(build):
+            raise TypeError("build must be a callable returning a Scene")
+        self._build = build
+        self.source = source
+        self.max_lag = float(max_lag)
+        self.lock = threading.RLock()
+        self.paused = False
+        self.time_scale = 1.0
+        self.grab_hz = GRAB_HZ
+        self.poke_strength = 1.0
+        self.grabs: dict[int, Grab] = {}
+        self.stiffness_scale = 1.0
+        self.damping_scale = 1.0
+        self.n_active_modes: int | None = None    # None: every mode of every body
+        self._damping: tuple | None = None        # set_damping(): every body's Rayleigh pair (None: its own)
+        self.click_tool = "poke"
+        self.show_surface = True
+        self.show_tets = False
+        self.color_by_displacement = False
+        self.explore = False                   # the mode explorer: one body's mode drawn instead
+        self.explore_body = 0
+        self.explore_mode = 0
+        self.explore_amplitude = 0.05          # largest displacement / the body's size
+        self._explore_t = 0.0
+        self.pins: dict[int, object] = {}      # pin id -> the scene's Constraint
+        self._next_pin = 0
+        self._kicks: list[tuple[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
+        self._serial = 0
+        self.generation = -1
+        self.stats = Stats()
+        self.events: list[str] = []
+        self.last_error: str | None = None
+        self.gravity_on = bool(gravity_on)
+        self._install(build())
+        if drag_mode is None:
+            drag_mode = "constraint" if bool(np.all(self.scene.anchored)) else "spring"
+        if drag_mode not in DRAG_MODES:
+            raise OptionError(f"drag mode must be one of {', '.join(DRAG_MODES)}, got {drag_mode!r}")
+        self.drag_mode = drag_mode
+
+    @classmethod
+    def from_toml(cls, path, dt: float | None = None, **kw) -> "ViewerController":
+        """A controller over the scene file `path`; `dt` [s] overrides the file's step.  reset()
+        reads the file again (edits show up)."""
+        from ..runtime.scene import Scene
+        from ..runtime.scenefile import read_scene
+
+        if dt is not None and not (dt > 0 and math.isfinite(dt)):
+            raise OptionError(f"--dt must be a positive number of seconds, got {dt}")
+        path = Path(path)
+
+        def build():
+            spec = read_scene(path)
+            if dt is not None:
+                spec["dt"] = float(dt)
+            return Scene(spec)
+
+        return cls(build, source=path.name, **kw)
+
+    @classmethod
+    def from_model(cls, model, dt: float = 1e-3, name: str = "model", **kw) -> "ViewerController":
+        """A controller over one model, as a one-body scene at its mesh placement: anchored when the
+        model has fixed nodes (gravity available, off at the start), else a free body in
+        weightless space (no gravity: it would fall away)."""
+        from ..runtime.scene import Scene
+
         if not (dt > 0 and math.isfinite(dt)):
             raise OptionError(f"--dt must be a positive number of seconds, got {dt}")
         if model.n_modes < 1:
             raise OptionError("the model has no elastic modes to simulate")
-        self.model = model
-        self.sim = SimAdapter(model, dt)
-        self.dt = float(dt)
-        self.max_lag = float(max_lag)
-        self.lock = threading.RLock()
-        self._faces = np.asarray(model.render_faces, np.int64)
-        self._vert_faces = vertex_faces(self._faces, model.n_render_vertices)
-        self._rest32 = np.asarray(model.render_vertices, np.float32)
-        lo, hi = model.render_vertices.min(0), model.render_vertices.max(0)
-        self.size = float(np.linalg.norm(hi - lo)) or 1.0
+        gravity = [0.0, 0.0, 0.0] if model.is_free else [0.0, 0.0, -9.81]
+
+        def build():
+            return Scene.from_models([model], dt=float(dt), gravity=gravity)
+
+        kw.setdefault("gravity_on", False)
+        return cls(build, source=name, **kw)
+
+    def _install(self, scene) -> None:
+        """Make `scene` the running scene (a new start)."""
+        self.scene = scene
+        self.dt = float(scene.world.dt)
+        self._gravity = scene.gravity
+        self._faces = [np.asarray(scene.faces(b), np.int64) for b in range(scene.n_bodies)]
+        self._vert_faces = [vertex_faces(f, len(scene.vertices(b))) for b, f in enumerate(self._faces)]
+        self.masses = scene.masses
+        self.initial_positions = scene.body_positions
+        v = np.concatenate([scene.vertices(b) for b in range(scene.n_bodies)])
+        lo, hi = v.min(0), v.max(0)
         self.center = 0.5 * (lo + hi)
+        self.size = float(np.linalg.norm(hi - lo)) or 1.0
+        self.grabs.clear()
+        self.pins.clear()
+        self._kicks.clear()
         self.pin_radius = 0.012 * self.size
-        omega1 = math.sqrt(max(float(model.eigenvalues[0]), 1e-12))
-        mass = float(model.mass) if model.mass > 0 else 1.0
-        # Reference magnitudes: a poke of strength 1 rings the object at a few % of its size,
-        # a spring of factor 1 is about as stiff as the first mode seen from one point.
-        self.poke_unit = 0.02 * mass * self.size * omega1  # [N s]
-        self.spring_unit = mass * omega1 ** 2  # [N/m]
-        self._basis_render = None  # lazily built for the mode explorer
-        # Parameters (what the GUI shows).
-        self.paused = False
-        self.time_scale = 1.0
-        self.drag_mode = "constraint"
-        self.click_tool = "poke"
-        self.poke_strength = 1.0
-        self.spring_factor = 1.0
-        self.show_surface = True
-        self.show_tets = False
-        self.color_by_displacement = False
+        self._damping0 = [scene.modal_parameters(b)["damping"] if self._damping is None else self._damping
+                          for b in range(scene.n_bodies)]
+        self.n_modes = [scene.modal_parameters(b)["n_modes"] for b in range(scene.n_bodies)]
+        self.body_sizes = [float(b.size) for b in scene.bodies.bodies]
+        # the first mode of each body at stiffness scale 1 (anchored bodies' poke and spring units)
+        self._omega1 = [math.sqrt(max(float(b.eigenvalues[0]), 1e-12)) if b.n_modes else 0.0
+                        for b in scene.bodies.bodies]
+        self._apply_params(scene)
+        if not self.gravity_on:
+            scene.set_gravity(np.zeros(3))
         self.explore = False
-        self.explore_mode = 0
-        self.explore_amplitude = 0.05
-        self._stiffness_scale = 1.0
-        self._damping = (float(model.damping[0]), float(model.damping[1]))
-        self._n_active_modes = model.n_modes
-        self._gravity = False
-        # Interaction state.
-        self.pins: dict[int, Pin] = {}
-        self.drags: dict[int, Drag] = {}
-        self._next_pin = 1
+        self.explore_body = min(self.explore_body, scene.n_bodies - 1)
         self._debt = 0.0
-        self._explore_t = 0.0
-        self._serial = 0
-        self.stats = Stats()
-        self.events: list[str] = []  # last few interaction messages, newest last
+        self._restart_stats()
+        self.generation += 1
+        self._changed()
+
+    def _apply_params(self, scene) -> None:
+        """Push the material parameters (stiffness and damping scales, active modes) into `scene`."""
+        for b in range(scene.n_bodies):
+            if not self.n_modes[b]:
+                continue
+            ak, am = self._damping0[b]
+            k = self.n_modes[b] if self.n_active_modes is None else min(self.n_active_modes, self.n_modes[b])
+            p = scene.modal_parameters(b)
+            want = dict(stiffness_scale=self.stiffness_scale, damping=(ak * self.damping_scale, am * self.damping_scale),
+                        n_active_modes=k)
+            if any(p[key] != v for key, v in want.items()):
+                scene.set_modal_parameters(b, **want)
 
     # ---- helpers -----------------------------------------------------------------------
     def _changed(self) -> None:
@@ -168,133 +282,300 @@ class ViewerController:
     def _log(self, msg: str) -> None:
         self.events = (self.events + [msg])[-8:]
 
-    def _stop_explore(self) -> None:
-        if self.explore:
-            self.explore = False
+    @property
+    def n_bodies(self) -> int:
+        return self.scene.n_bodies
+
+    @property
+    def sim_time(self) -> float:
+        return self.scene.time
+
+    @property
+    def steps(self) -> int:
+        return self.scene.n_steps
+
+    @property
+    def gravity_available(self) -> bool:
+        """Gravity can be switched off and on when the scene has some."""
+        return bool(np.any(self._gravity != 0))
+
+    def vertices(self, b: int) -> np.ndarray:
+        """(n_render_b, 3) float64 world positions of body b's deformed surface now."""
+        return self.scene.vertices(b)
+
+    def point_position(self, body: int, point: SurfacePoint) -> np.ndarray:
+        """(3,) world position of a surface point of `body` now."""
+        return point.position(self.scene.vertices(body), self._faces[body])
+
+    def point_velocity(self, body: int, position) -> np.ndarray:
+        """(3,) world velocity of the body's rigid frame at world `position` (3,)."""
+        s = self.scene
+        w = s.body_angular_velocities[body]
+        return s.state.velocity[body] + np.cross(w, np.asarray(position, float) - s.state.position[body])
+
+    # ---- picking -----------------------------------------------------------------------
+    def pick(self, origin, direction) -> Hit | None:
+        """The first surface point of any body along a ray, or None."""
+        with self.lock:
+            best = None
+            for b in range(self.n_bodies):
+                V = self.scene.vertices(b)
+                hit = ray_triangles(origin, direction, V, self._faces[b])
+                if hit is not None and (best is None or hit[1] < best.t):
+                    face, t, bary = hit
+                    sp = SurfacePoint(face, bary)
+                    best = Hit(b, face, bary, sp.position(V, self._faces[b]), t)
+            return best
+
+    def nearest(self, body: int, point) -> tuple[Hit, float]:
+        """The surface point of `body` nearest to world `point` (3,), and its distance."""
+        with self.lock:
+            V = self.scene.vertices(body)
+            sp, dist = nearest_surface_point(point, V, self._faces[body], self._vert_faces[body])
+            return Hit(body, sp.face, sp.bary, sp.position(V, self._faces[body])), dist
+
+    # ---- grab, drag, throw -------------------------------------------------------------
+    def grab(self, hit: Hit, pointer=None, view_direction=None, client: int = 0) -> Grab:
+        """Grab the picked point `hit`; the pointer is at `pointer` (3,) (default the point itself)
+        and the camera looks along `view_direction` (3,) (default: from above, against gravity or -z).
+        The pointer then moves on the plane through the point that faces the camera."""
+        with self.lock:
+            self.release(client)
+            self._stop_explore()
+            s = self.scene
+            b = int(hit.body)
+            pos = np.asarray(hit.position, float)
+            R = quat.to_matrix(s.state.orientation[b])
+            local = R.T @ (pos - s.state.position[b])
+            n = np.asarray(view_direction if view_direction is not None else [0.0, 0.0, -1.0], float)
+            n = -n / max(np.linalg.norm(n), 1e-300)
+            pointer = pos if pointer is None else np.asarray(pointer, float)
+            g = Grab(b, SurfacePoint(int(hit.face), np.asarray(hit.bary, float)), local, pos.copy(), n,
+                     pos - pointer, pos.copy(), pos.copy())
+            self.grabs[client] = g
+            self._log(f"grab body {b} at {np.round(pos, 3).tolist()}")
+            self._changed()
+            return g
+
+    def grab_ray(self, origin, direction, client: int = 0) -> Grab | None:
+        """Grab the first point along a ray (the view ray: the plane faces it); None on a miss."""
+        with self.lock:
+            hit = self.pick(origin, direction)
+            if hit is None:
+                return None
+            return self.grab(hit, view_direction=direction, client=client)
+
+    def drag_to(self, pointer, client: int = 0) -> None:
+        """Move the pointer to world `pointer` (3,) (on the grab plane): the spring's target follows."""
+        with self.lock:
+            g = self.grabs.get(client)
+            if g is None:
+                return
+            g.target = np.asarray(pointer, float) + g.offset
             self._changed()
 
-    def current_render_positions(self) -> np.ndarray:
-        """(n_render_vertices, 3) float64 simulated positions (the picking surface)."""
-        return np.asarray(self.sim.render_positions(), np.float64)
-
-    def pick_ray(self, origin, direction) -> tuple[SurfacePoint, np.ndarray] | None:
-        """The surface point a ray hits first and its position, or None."""
-        pos = self.current_render_positions()
-        hit = ray_triangles(origin, direction, pos, self._faces)
-        if hit is None:
-            return None
-        face, _, bary = hit
-        sp = SurfacePoint(face, bary)
-        return sp, sp.position(pos, self._faces)
-
-    def pick_point(self, p) -> tuple[SurfacePoint, np.ndarray, float]:
-        """The surface point nearest `p` (3,), its position and distance."""
-        pos = self.current_render_positions()
-        sp, dist = nearest_surface_point(p, pos, self._faces, self._vert_faces)
-        return sp, sp.position(pos, self._faces), dist
-
-    # ---- drag --------------------------------------------------------------------------
-    def drag_start(self, hit_position, pointer_position=None, client: int = 0) -> bool:
-        """Grab the surface point nearest `hit_position` (3,); the pointer is at `pointer_position`.
-
-        In 'constraint' mode the point then follows the pointer exactly; in 'spring' mode a spring
-        pulls it.  Returns False when nothing is near enough to grab.
-        """
+    def drag_ray(self, origin, direction, client: int = 0) -> bool:
+        """Move the pointer to where a ray meets the grab plane; False when it runs parallel to it."""
         with self.lock:
-            self._stop_explore()
-            self.drag_end(client)
-            sp, pos, dist = self.pick_point(hit_position)
-            if dist > 0.1 * self.size:
+            g = self.grabs.get(client)
+            if g is None:
                 return False
-            pointer = np.asarray(pointer_position if pointer_position is not None else hit_position, np.float64)
-            offset = pos - pointer
-            if self.drag_mode == "spring":
-                handle = self.sim.add_spring(sp, pos, self.spring_factor * self.spring_unit)
-            else:
-                handle = self.sim.add_constraint(sp, pos, "drag")
-            self.drags[client] = Drag(sp, offset, handle, self.drag_mode, pos.copy(), pos.copy())
-            self._log(f"drag ({self.drag_mode}) at {np.round(pos, 3).tolist()}")
+            o, d = np.asarray(origin, float), np.asarray(direction, float)
+            den = float(d @ g.plane_normal)
+            if abs(den) < 1e-9 * max(np.linalg.norm(d), 1e-300):
+                return False
+            t = float((g.plane_point - o) @ g.plane_normal) / den
+            if t <= 0:
+                return False
+            self.drag_to(o + t * d - g.offset, client)   # the ray meets the plane at the grab point itself
+            return True
+
+    def release(self, client: int = 0) -> bool:
+        """Let go: the spring force goes, the body keeps the velocity it has (a throw)."""
+        with self.lock:
+            g = self.grabs.pop(client, None)
+            if g is None:
+                return False
+            if g.handle is not None:
+                g.handle.release()
+            if g.constraint is not None:
+                g.constraint.release()
+            v = self.scene.body_velocities[g.body]
+            self._log(f"release body {g.body} at {np.linalg.norm(v):.2f} m/s")
             self._changed()
             return True
 
-    def drag_update(self, pointer_position, client: int = 0) -> None:
-        """Move the grabbed point's target with the pointer (3,)."""
+    def grab_force(self, client: int = 0) -> np.ndarray | None:
+        """The grab force last held [N] (3,), or None when `client` holds nothing."""
+        g = self.grabs.get(client)
+        return None if g is None else g.force.copy()
+
+    def _update_grabs(self, h: float) -> None:
+        """Glide each target over h [s] and hold the spring-damper force at the grabbed point."""
+        s = self.scene
+        a = 1.0 - math.exp(-h / DRAG_TAU)
+        gnorm = max(float(np.linalg.norm(self._gravity)), 9.81)
+        for client, g in self.grabs.items():
+            m = float(self.masses[g.body])
+            step = a * (g.target - g.applied)
+            g.applied = g.applied + step
+            g.applied_vel = step / h
+            if self.drag_mode == "constraint":
+                # exact: the point ends each step at the gliding target
+                if g.constraint is None:
+                    g.constraint = s.drag(g.body, Points.surface([g.point.face], g.point.bary[None]), g.applied)
+                    # a free body's is capped as the spring is: a pointer far away (or inside another
+                    # body) pulls at MAX_ACCEL times the mass instead of yanking the body there in one
+                    # step.  An anchored body keeps the scene's default (MAX_FORCE_G g x its mass): its
+                    # own stiffness, not its mass, sets the force a drag takes, often far more.
+                    if not s.anchored[g.body]:
+                        g.constraint.max_force = MAX_ACCEL * m * gnorm / 9.81
+                else:
+                    g.constraint.move(g.applied)
+                g.force = g.constraint.force[0]
+                continue
+            omega = self.spring_omega(g.body)
+            if s.anchored[g.body]:
+                # implicit in the step (stable for any stiffness): the point's modal response to it
+                f = self._anchored_spring(g, m * omega ** 2)
+                cap = MAX_ACCEL * m * gnorm / 9.81
+                fn = float(np.linalg.norm(f))
+                if fn > cap:
+                    f *= cap / fn
+                g.force = f
+                if g.handle is None:
+                    g.handle = s.hold_force(g.body, Points.surface([g.point.face], g.point.bary[None]), f)
+                else:
+                    g.handle.set(f)
+                continue
+            V = s.vertices(g.body)
+            ids = self._faces[g.body][g.point.face]
+            p = g.point.bary @ V[ids]
+            w = s.body_angular_velocities[g.body]
+            vp = s.state.velocity[g.body] + np.cross(w, p - s.state.position[g.body])
+            f = m * omega ** 2 * (g.applied - p) + 2.0 * GRAB_ZETA * m * omega * (g.applied_vel - vp)
+            cap = MAX_ACCEL * m * gnorm / 9.81
+            fn = float(np.linalg.norm(f))
+            if fn > cap:
+                f *= cap / fn
+            R = quat.to_matrix(s.state.orientation[g.body])
+            inertia = R @ s.bodies.bodies[g.body].inertia @ R.T
+            torque = -GRAB_SPIN * omega * (inertia @ w)
+            g.force = f
+            if g.handle is None:
+                g.handle = s.hold_force(g.body, Points.surface([g.point.face], g.point.bary[None]), f,
+                                        torque=torque)
+            else:
+                g.handle.set(f, torque=torque)
+
+    def _anchored_spring(self, g: Grab, k: float) -> np.ndarray:
+        """The force (3,) [N] of a spring of stiffness k [N/m] from the grabbed point of an anchored
+        body to its target, evaluated at the end of the next step: the point ends the step at
+        pred + C f (pred: where its modes take it without the spring, by the exact one-step map;
+        C = R B_p diag(G) B_p^T R^T its compliance), so f = k (target - pred - C f).  Other held
+        loads are left out of pred: the spring sees them one step late."""
+        s, b = self.scene, g.body
+        body = s.bodies.bodies[b]
+        tr = s.world.transitions(s.dt)
+        ms = s.bodies.modes_of(b)
+        z, v = s.state.modal[0, ms], s.state.modal[1, ms]
+        free = tr.col_z[0, ms] * z + tr.col_v[0, ms] * v
+        ids = self._faces[b][g.point.face]
+        X = g.point.bary @ body.point_rest[ids]
+        Bp = np.einsum("j,jkl->kl", g.point.bary, body.point_basis[ids])      # (3, n_modes_b)
+        R = quat.to_matrix(s.state.orientation[b])
+        pred = R @ (X + Bp @ free) + s.state.position[b]
+        Bw = R @ Bp
+        C = (Bw * tr.hold[0, ms]) @ Bw.T
+        return np.linalg.solve(np.eye(3) + k * C, k * (g.applied - pred))
+
+    # ---- poke --------------------------------------------------------------------------
+    def poke(self, hit: Hit, direction, strength: float | None = None) -> np.ndarray:
+        """An impulse [N s] at the picked point along `direction` (3,) (the view ray), delivered over
+        the next step: mass x POKE_SPEED x strength.  Returns it."""
         with self.lock:
-            d = self.drags.get(client)
-            if d is None:
-                return
-            d.target = np.asarray(pointer_position, np.float64) + d.offset
+            d = np.asarray(direction, float)
+            d = d / max(np.linalg.norm(d), 1e-300)
+            k = self.poke_strength if strength is None else float(strength)
+            j = k * self.poke_unit(hit.body) * d
+            self._stop_explore()
+            self._kicks.append((int(hit.body), j, np.asarray(hit.position, float), int(hit.face),
+                                np.asarray(hit.bary, float)))
+            self._log(f"poke body {hit.body}: {np.linalg.norm(j):.3g} N s")
             self._changed()
+            return j
 
-    def drag_end(self, client: int = 0) -> None:
-        """Release the grabbed point: the object rings down from where it was held."""
+    def poke_unit(self, body: int) -> float:
+        """The impulse of a poke of strength 1 on `body` [N s]: mass x POKE_SPEED for a free body;
+        POKE_RING x mass x size x omega_1 for an anchored one (it rings at a few % of its size)."""
+        m = float(self.masses[body])
+        if self.scene.anchored[body]:
+            return POKE_RING * m * self.body_sizes[body] * self._omega1[body] * math.sqrt(self.stiffness_scale)
+        return POKE_SPEED * m
+
+    def spring_omega(self, body: int) -> float:
+        """The grab spring's angular frequency on `body` [rad/s] (its stiffness is mass x this^2)."""
+        if self.scene.anchored[body] and self._omega1[body] > 0:
+            return self._omega1[body] * math.sqrt(self.stiffness_scale) * self.grab_hz / GRAB_HZ
+        return 2.0 * math.pi * self.grab_hz
+
+    def click(self, origin, direction, modifier: str | None = None) -> str:
+        """A click along a ray: remove the pin whose marker it passes through ('unpin'), else poke
+        the body it hits ('poke'), or pin the hit point with the pin modifier (shift) or the pin
+        click tool ('pin'), or nothing ('miss')."""
         with self.lock:
-            d = self.drags.pop(client, None)
-            if d is not None:
-                self.sim.release(d.handle)
-                self._changed()
-
-    # ---- click: pin, unpin, poke -------------------------------------------------------
-    def click(self, ray_origin, ray_direction, modifier: str | None = None) -> str:
-        """A click along a ray: remove the pin it hits, else pin (modifier or pin tool) or poke.
-
-        Returns what happened: 'unpin', 'pin', 'poke' or 'miss'.
-        """
-        with self.lock:
-            pid = self.pin_on_ray(ray_origin, ray_direction)
+            pid = self.pin_on_ray(origin, direction)
             if pid is not None:
                 self.remove_pin(pid)
                 return "unpin"
-            hit = self.pick_ray(ray_origin, ray_direction)
+            hit = self.pick(origin, direction)
             if hit is None:
                 return "miss"
-            sp, _ = hit
             if modifier == PIN_MODIFIER or self.click_tool == "pin":
-                self.pin(sp)
+                self.add_pin(hit)
                 return "pin"
-            self.poke(sp, ray_direction)
+            self.poke(hit, direction)
             return "poke"
 
-    def pin_on_ray(self, ray_origin, ray_direction) -> int | None:
-        """Id of the nearest pin within its marker radius of the ray, or None."""
+    # ---- pins --------------------------------------------------------------------------
+    def pin_on_ray(self, origin, direction) -> int | None:
+        """Id of the nearest pin whose marker the ray passes through, or None."""
         if not self.pins:
             return None
         ids = list(self.pins)
-        pts = np.array([self.pins[i].position for i in ids])
-        dist, t = ray_point_distance(ray_origin, ray_direction, pts)
+        pts = np.array([self.scene.point_positions(c.body, c.points)[0] for c in self.pins.values()])
+        dist, t = ray_point_distance(origin, direction, pts)
         ok = (dist <= 1.5 * self.pin_radius) & (t > 0)
         if not ok.any():
             return None
-        j = np.flatnonzero(ok)[np.argmin(t[ok])]
-        return ids[j]
+        return ids[int(np.flatnonzero(ok)[np.argmin(t[ok])])]
 
-    def pin(self, point: SurfacePoint) -> int:
-        """Pin a surface point where it is now; returns the pin id."""
+    def pin_at(self, position, body: int | None = None) -> int:
+        """Pin the surface point nearest world `position` (3,) (of `body`, default the nearest body)."""
+        with self.lock:
+            bodies = range(self.n_bodies) if body is None else [int(body)]
+            hit = min((self.nearest(b, position) for b in bodies), key=lambda hd: hd[1])[0]
+            return self.add_pin(hit)
+
+    def add_pin(self, hit: Hit) -> int:
+        """Pin the picked surface point where it is now (a position constraint); returns its id."""
         with self.lock:
             self._stop_explore()
-            pos = point.position(self.current_render_positions(), self._faces)
-            handle = self.sim.add_constraint(point, pos, "pin")
+            c = self.scene.pin(int(hit.body), Points.surface([int(hit.face)], np.asarray(hit.bary, float)[None]))
             pid = self._next_pin
             self._next_pin += 1
-            self.pins[pid] = Pin(pid, point, pos, handle)
-            self._log(f"pin {pid} at {np.round(pos, 3).tolist()}")
+            self.pins[pid] = c
+            self._log(f"pin body {hit.body} at {np.round(self.scene.point_positions(hit.body, c.points)[0], 3).tolist()}")
             self._changed()
             return pid
 
-    def pin_at(self, position) -> int:
-        """Pin the surface point nearest `position` (3,)."""
+    def remove_pin(self, pid: int) -> bool:
+        """Release pin `pid`; False when there is none."""
         with self.lock:
-            sp, _, _ = self.pick_point(position)
-            return self.pin(sp)
-
-    def remove_pin(self, pin_id: int) -> bool:
-        """Remove a pin; False if there is no such pin."""
-        with self.lock:
-            p = self.pins.pop(pin_id, None)
-            if p is None:
+            c = self.pins.pop(pid, None)
+            if c is None:
                 return False
-            self.sim.release(p.handle)
-            self._log(f"unpin {pin_id}")
+            c.release()
             self._changed()
             return True
 
@@ -304,166 +585,20 @@ class ViewerController:
             for pid in list(self.pins):
                 self.remove_pin(pid)
 
-    def poke(self, point: SurfacePoint, direction, strength: float | None = None) -> np.ndarray:
-        """Apply an impulse at a surface point along `direction` (3,) (the view ray); returns it [N s]."""
-        with self.lock:
-            self._stop_explore()
-            d = np.asarray(direction, np.float64)
-            d = d / max(np.linalg.norm(d), 1e-300)
-            j = (self.poke_strength if strength is None else strength) * self.poke_unit * d
-            self.sim.apply_impulse(point, j)
-            self._log(f"poke {np.linalg.norm(j):.3g} N s")
-            self._changed()
-            return j
-
-    # ---- transport ---------------------------------------------------------------------
-    def reset(self) -> None:
-        """Back to rest: no drags, no pins, zero motion (parameters are kept)."""
-        with self.lock:
-            self.drags.clear()
-            self.pins.clear()
-            self.sim.reset()
-            self._apply_params()
-            self._debt = 0.0
-            self._log("reset")
-            self._changed()
-
-    def set_paused(self, paused: bool) -> None:
-        """Pause or resume the simulation clock."""
-        with self.lock:
-            self.paused = bool(paused)
-            self._debt = 0.0
-
-    @property
-    def steps_per_frame(self) -> int:
-        """Sub-steps in one 1/60 s display frame of simulated time."""
-        return max(1, round(1.0 / (60.0 * self.dt)))
-
-    def single_step(self, n: int | None = None) -> None:
-        """Advance n steps (default: one 1/60 s frame of simulated time), even when paused."""
-        with self.lock:
-            self._step(self.steps_per_frame if n is None else int(n))
-            self._changed()
-
-    def _step(self, n: int) -> None:
-        """n sub-steps; drag targets glide towards the pointer between chunks of CHUNK seconds."""
-        if not self.drags:
-            self.sim.step(n)
-            return
-        chunk = max(1, round(CHUNK / self.dt))
-        a = 1.0 - math.exp(-chunk * self.dt / DRAG_TAU)
-        while n > 0:
-            m = min(chunk, n)
-            for d in self.drags.values():
-                d.applied = d.applied + a * (d.target - d.applied)
-                self.sim.move(d.handle, d.applied)
-            self.sim.step(m)
-            n -= m
-
-    def advance(self, wall_dt: float) -> int:
-        """Advance the simulation by `wall_dt` seconds of wall time times the time scale.
-
-        Fixed-dt sub-steps; the remainder carries over to the next call.  Returns steps taken.
-        """
-        with self.lock:
-            st = self.stats
-            if self.explore:
-                self._explore_t += wall_dt * self.time_scale
-                self._changed()
-            n = 0
-            if not self.paused and not self.explore:
-                lag = min(wall_dt, self.max_lag) * self.time_scale
-                self._debt += lag
-                n = int(self._debt / self.dt + 1e-9)
-                if n > 0:
-                    self._step(n)
-                    self._debt -= n * self.dt
-                    self._changed()
-            st.add_steps(n, self.dt)
-        if st.roll():
-            st.energy = self.sim.energy()
-        return n
-
-    def note_frame(self, seconds: float) -> None:
-        """Record that a frame went out and took `seconds` to build and queue."""
-        self.stats.add_frame(seconds)
-
-    # ---- parameters --------------------------------------------------------------------
-    def _apply_params(self) -> None:
-        """Push the parameters that live in the simulation (after a reset)."""
-        self.sim.stiffness_scale = self._stiffness_scale
-        self.sim.damping = self._damping
-        self.sim.n_active_modes = self._n_active_modes
-        self.sim.gravity = self._gravity
-
-    @property
-    def stiffness_scale(self) -> float:
-        return self._stiffness_scale
-
-    def set_stiffness_scale(self, s: float) -> None:
-        """Scale every modal stiffness (frequencies scale by sqrt(s)); s > 0."""
-        if not (s > 0 and math.isfinite(s)):
-            raise OptionError(f"stiffness scale must be > 0, got {s}")
-        with self.lock:
-            self._stiffness_scale = float(s)
-            self.sim.stiffness_scale = self._stiffness_scale
-
-    @property
-    def damping(self) -> tuple[float, float]:
-        return self._damping
-
-    def set_damping(self, alpha_k: float, alpha_m: float) -> None:
-        """Rayleigh damping C = alpha_k K + alpha_m M (both >= 0)."""
-        if not (alpha_k >= 0 and alpha_m >= 0 and math.isfinite(alpha_k) and math.isfinite(alpha_m)):
-            raise OptionError(f"Rayleigh damping must be finite and >= 0, got {alpha_k}, {alpha_m}")
-        with self.lock:
-            self._damping = (float(alpha_k), float(alpha_m))
-            self.sim.damping = self._damping
-
-    @property
-    def n_active_modes(self) -> int:
-        return self._n_active_modes
-
-    def set_n_active_modes(self, k: int) -> None:
-        """Simulate only the k lowest modes (1 <= k <= n_modes)."""
-        k = int(k)
-        if not 1 <= k <= self.model.n_modes:
-            raise OptionError(f"active modes must be in 1..{self.model.n_modes}, got {k}")
-        with self.lock:
-            self._n_active_modes = k
-            self.sim.n_active_modes = k
-            self._changed()
-
-    def set_time_scale(self, s: float) -> None:
-        """Simulated seconds per wall-clock second (slow motion < 1)."""
-        if not (s > 0 and math.isfinite(s)):
-            raise OptionError(f"time scale must be > 0, got {s}")
-        with self.lock:
-            self.time_scale = float(s)
-
-    @property
-    def gravity(self) -> bool:
-        return self._gravity
-
-    @property
-    def gravity_available(self) -> bool:
-        """Gravity only sags anchored objects; a free body would fall away."""
-        return not self.model.is_free
-
-    def set_gravity(self, on: bool) -> None:
-        """Gravity on or off (anchored objects only)."""
-        with self.lock:
-            if on and not self.gravity_available:
-                raise OptionError("gravity needs an anchored object (this model has no fixed nodes)")
-            self._gravity = bool(on)
-            self.sim.gravity = self._gravity
-
     def set_drag_mode(self, mode: str) -> None:
-        """'constraint' (the point follows the pointer) or 'spring' (a spring pulls it)."""
+        """'spring' (a mass-scaled spring-damper pulls the point) or 'constraint' (it is dragged
+        exactly); a grab in progress switches at the next step."""
         if mode not in DRAG_MODES:
             raise OptionError(f"drag mode must be one of {', '.join(DRAG_MODES)}, got {mode!r}")
         with self.lock:
             self.drag_mode = mode
+            for g in self.grabs.values():
+                if mode == "spring" and g.constraint is not None:
+                    g.constraint.release()
+                    g.constraint = None
+                if mode == "constraint" and g.handle is not None:
+                    g.handle.release()
+                    g.handle = None
 
     def set_click_tool(self, tool: str) -> None:
         """What a plain click does: 'poke' or 'pin' (shift-click always pins)."""
@@ -472,21 +607,216 @@ class ViewerController:
         with self.lock:
             self.click_tool = tool
 
+    # ---- stepping ----------------------------------------------------------------------
+    def _step(self, n: int) -> None:
+        """n steps of dt; grab forces are updated before each step, a poke is held over one step."""
+        if n <= 0:
+            return
+        s = self.scene
+        kicks, self._kicks = self._kicks, []
+        dt = self.dt
+
+        def before(scene, k):
+            if k == 0:
+                for b, j, p, face, w in kicks:        # a poke: its impulse as a force over one step
+                    scene.apply_force(b, Points.surface([face], w[None]), j / dt)
+            if self.grabs:
+                self._update_grabs(dt)
+
+        if kicks or self.grabs:
+            s.step_with(n, before)
+        else:
+            s.step(n)
+        self._changed()
+
+    def _stop_explore(self) -> None:
+        """Interaction ends the mode explorer: the simulation is drawn again."""
+        if self.explore:
+            self.explore = False
+            self._changed()
+
+    def single_step(self, n: int | None = None) -> None:
+        """Advance n steps (default one 1/60 s frame of simulated time), even when paused."""
+        with self.lock:
+            self._step(self.steps_per_frame if n is None else int(n))
+
+    @property
+    def steps_per_frame(self) -> int:
+        """Steps in one 1/60 s display frame of simulated time."""
+        return max(1, round(1.0 / (60.0 * self.dt)))
+
+    def advance(self, wall_dt: float, budget: float | None = None) -> int:
+        """Advance by `wall_dt` seconds of wall time times the time scale, in whole steps of dt (the
+        remainder carries over).  At most max_lag of wall time is caught up per call, and stepping
+        stops once it has taken `budget` seconds of wall time (default max_lag): a scene that cannot
+        keep up runs slower than real time (the stats say how much) instead of piling up lag.
+        Returns the steps taken."""
+        t0 = time.perf_counter()
+        budget = self.max_lag if budget is None else float(budget)
+        with self.lock:
+            if self.explore:
+                self._explore_t += max(float(wall_dt), 0.0) * self.time_scale
+                self._changed()
+            if self.paused or self.explore:
+                self._debt = 0.0
+                due = 0
+            else:
+                self._debt += min(max(float(wall_dt), 0.0), self.max_lag) * self.time_scale
+                due = int(self._debt / self.dt + 1e-9)
+            gen = self.generation
+            chunk = max(1, min(due, self._chunk_steps()))
+        taken = 0
+        while taken < due:
+            with self.lock:
+                if self.paused or self.explore or self.generation != gen:
+                    break
+                m = min(chunk, due - taken)
+                t1 = time.perf_counter()
+                self._step(m)
+                self._debt -= m * self.dt
+                self._step_cost = (time.perf_counter() - t1) / m
+                taken += m
+            if time.perf_counter() - t0 > budget:
+                break
+            if taken < due:
+                # Locks are not fair: without a pause the next chunk would take the lock again at
+                # once, and a frame, a click or the stats could wait for the whole advance().
+                time.sleep(YIELD)
+        with self.lock:
+            if taken < due and self.generation == gen:
+                self._debt = self._debt % self.dt        # behind: drop the whole steps left, do not pile up
+            self.stats.add_steps(taken, self.dt)
+            self.stats.roll()
+        return taken
+
+    _step_cost = 0.0
+
+    def _chunk_steps(self) -> int:
+        """Steps per lock hold: about CHUNK_WALL of wall time at the measured cost of a step."""
+        if self._step_cost <= 0:
+            return 4
+        return max(1, int(CHUNK_WALL / self._step_cost))
+
+    def _restart_stats(self) -> None:
+        """Start a new stats window (after a change of pace: pause, time scale, reset)."""
+        self.stats.restart()
+
+    def note_frame(self, seconds: float) -> None:
+        """Record that a frame went out and took `seconds` to build and send."""
+        self.stats.add_frame(seconds)
+
+    # ---- transport and parameters ------------------------------------------------------
+    def set_paused(self, paused: bool) -> None:
+        """Pause or resume the simulation clock (grabs stay; they act again on resume)."""
+        with self.lock:
+            self.paused = bool(paused)
+            self._debt = 0.0
+            self._restart_stats()
+
+    def reset(self) -> bool:
+        """Rebuild the scene from its source (a scene file is read again).  On an error (say the
+        file was edited and is now wrong) the running scene is kept, `last_error` says why, and
+        False is returned.  Parameters (pause, time scale, gravity switch, grab stiffness, material
+        scales, active modes, display) stay."""
+        try:
+            scene = self._build()
+        except Exception as exc:  # noqa: BLE001 - report any failure to build, keep running
+            with self.lock:
+                self.last_error = f"reset failed, kept the running scene: {exc}"
+                self._log(self.last_error)
+            return False
+        with self.lock:
+            self._install(scene)
+            self.last_error = None
+            self._log("reset")
+            return True
+
+    def set_time_scale(self, s: float) -> None:
+        """Simulated seconds per wall second (slow motion below 1)."""
+        if not (s > 0 and math.isfinite(s)):
+            raise OptionError(f"time scale must be > 0, got {s}")
+        with self.lock:
+            self.time_scale = float(s)
+            self._restart_stats()
+
+    def set_gravity(self, on: bool) -> None:
+        """Switch the scene's gravity off (weightless) or back on."""
+        if on and not self.gravity_available:
+            raise OptionError("this scene has no gravity to switch on (a free model is shown weightless: it "
+                              "would fall away; give it fixed nodes to make it anchored, or a scene with a ground)")
+        with self.lock:
+            self.gravity_on = bool(on)
+            self.scene.set_gravity(self._gravity if on else np.zeros(3))
+
+    def set_grab_stiffness(self, hz: float) -> None:
+        """Natural frequency [Hz] of a grabbed body on the grab spring (> 0)."""
+        if not (hz > 0 and math.isfinite(hz)):
+            raise OptionError(f"grab stiffness must be > 0 Hz, got {hz}")
+        with self.lock:
+            self.grab_hz = float(hz)
+
     def set_poke_strength(self, s: float) -> None:
-        """Poke impulse in units of `poke_unit` (>= 0)."""
+        """Poke impulse in units of mass x POKE_SPEED (>= 0)."""
         if not (s >= 0 and math.isfinite(s)):
             raise OptionError(f"poke strength must be >= 0, got {s}")
-        self.poke_strength = float(s)
+        with self.lock:
+            self.poke_strength = float(s)
 
-    def set_spring_factor(self, f: float) -> None:
-        """Drag-spring stiffness in units of `spring_unit` (> 0); applies to the next drag."""
-        if not (f > 0 and math.isfinite(f)):
-            raise OptionError(f"spring factor must be > 0, got {f}")
-        self.spring_factor = float(f)
+    def set_stiffness_scale(self, s: float) -> None:
+        """Scale every body's modal stiffness (frequencies by sqrt(s)); s > 0.  Kept over resets."""
+        if not (s > 0 and math.isfinite(s)):
+            raise OptionError(f"stiffness scale must be > 0, got {s}")
+        with self.lock:
+            self.stiffness_scale = float(s)
+            self._apply_params(self.scene)
+            self._changed()
 
+    def set_damping_scale(self, s: float) -> None:
+        """Scale every body's Rayleigh damping (both coefficients, from the scene's own) by s >= 0."""
+        if not (s >= 0 and math.isfinite(s)):
+            raise OptionError(f"damping scale must be >= 0, got {s}")
+        with self.lock:
+            self.damping_scale = float(s)
+            self._apply_params(self.scene)
+            self._changed()
+
+    @property
+    def damping(self) -> tuple[float, float]:
+        """Body 0's Rayleigh damping (alpha_K, alpha_M) before the damping scale."""
+        return tuple(self._damping0[0])
+
+    def set_damping(self, alpha_k: float, alpha_m: float) -> None:
+        """Every body's Rayleigh damping C = alpha_k K + alpha_m M (both >= 0; the damping scale
+        multiplies it).  Kept over resets."""
+        if not (alpha_k >= 0 and alpha_m >= 0 and math.isfinite(alpha_k) and math.isfinite(alpha_m)):
+            raise OptionError(f"Rayleigh damping must be finite and >= 0, got {alpha_k}, {alpha_m}")
+        with self.lock:
+            self._damping = (float(alpha_k), float(alpha_m))
+            self._damping0 = [self._damping] * self.n_bodies
+            self._apply_params(self.scene)
+            self._changed()
+
+    def set_n_active_modes(self, k: int | None) -> None:
+        """Simulate only the k lowest modes of every body (those with fewer keep all theirs; the
+        others are held at rest); None: all.  1 <= k <= the most modes of any body.  Kept over resets."""
+        top = max(self.n_modes) if self.n_modes else 0
+        if k is not None:
+            try:
+                kk = int(k)
+            except (TypeError, ValueError):
+                kk = 0
+            if not (1 <= kk <= top) or kk != k:
+                raise OptionError(f"active modes must be an integer in 1..{top}, got {k!r}")
+            k = kk
+        with self.lock:
+            self.n_active_modes = k
+            self._apply_params(self.scene)
+            self._changed()
+
+    # ---- display and mode explorer -----------------------------------------------------
     def set_display(self, *, surface: bool | None = None, tets: bool | None = None,
                     color_by_displacement: bool | None = None) -> None:
-        """Show or hide the render surface / the tet mesh; colour the surface by displacement."""
+        """Show or hide the render surfaces / the tet meshes; colour the surfaces by displacement."""
         with self.lock:
             if surface is not None:
                 self.show_surface = bool(surface)
@@ -496,17 +826,25 @@ class ViewerController:
                 self.color_by_displacement = bool(color_by_displacement)
             self._changed()
 
-    # ---- mode explorer -----------------------------------------------------------------
-    def set_explore(self, on: bool, mode: int | None = None, amplitude: float | None = None) -> None:
-        """Show mode `mode` (0-based) oscillating at its frequency instead of the simulation.
-
-        amplitude: largest render-vertex displacement as a fraction of the object's size.
-        """
+    def set_explore(self, on: bool, mode: int | None = None, amplitude: float | None = None,
+                    body: int | None = None) -> None:
+        """Show mode `mode` (0-based) of `body` oscillating at its frequency instead of the
+        simulation (which waits meanwhile).  amplitude: its largest render-vertex displacement as
+        a fraction of the body's size."""
         with self.lock:
+            if body is not None:
+                b = int(body)
+                if not 0 <= b < self.n_bodies:
+                    raise OptionError(f"body must be in 0..{self.n_bodies - 1}, got {body}")
+                self.explore_body = b
+                self.explore_mode = min(self.explore_mode, max(self.n_modes[b] - 1, 0))
+            n = self.n_modes[self.explore_body]
+            if on and n < 1:
+                raise OptionError(f"body {self.explore_body} has no elastic modes to show")
             if mode is not None:
                 mode = int(mode)
-                if not 0 <= mode < self.model.n_modes:
-                    raise OptionError(f"mode must be in 1..{self.model.n_modes}, got {mode + 1}")
+                if not 0 <= mode < n:
+                    raise OptionError(f"mode must be in 1..{n}, got {mode + 1}")
                 self.explore_mode = mode
             if amplitude is not None:
                 if not (amplitude >= 0 and math.isfinite(amplitude)):
@@ -517,44 +855,65 @@ class ViewerController:
             self.explore = bool(on)
             self._changed()
 
-    def mode_frequency_hz(self, mode: int | None = None) -> float:
-        """Frequency of a mode at the current stiffness scale [Hz]."""
+    def mode_frequency_hz(self, mode: int | None = None, body: int | None = None) -> float:
+        """Undamped frequency of a mode of a body at the current stiffness scale [Hz]."""
+        b = self.explore_body if body is None else int(body)
         m = self.explore_mode if mode is None else int(mode)
-        return float(self.model.frequencies_hz[m]) * math.sqrt(self.stiffness_scale)
+        lam = float(self.scene.bodies.bodies[b].eigenvalues[m])
+        return math.sqrt(max(lam, 0.0)) / (2.0 * math.pi)
 
-    def _mode_positions(self) -> np.ndarray:
-        if self._basis_render is None:
-            self._basis_render = self.model.render_basis(np.float32).reshape(-1, 3, self.model.n_modes)
-        shape = self._basis_render[:, :, self.explore_mode]
+    def _mode_vertices(self) -> np.ndarray:
+        """(n_render, 3) float32 world surface of the explored body showing its mode now."""
+        s, b = self.scene, self.explore_body
+        body = s.bodies.bodies[b]
+        shape = body.render_basis[:, :, self.explore_mode]
         peak = float(np.linalg.norm(shape, axis=1).max()) or 1.0
-        a = self.explore_amplitude * self.size / peak
-        s = math.sin(2 * math.pi * self.mode_frequency_hz() * self._explore_t)
-        return self._rest32 + np.float32(a * s) * shape
+        a = self.explore_amplitude * self.body_sizes[b] / peak
+        w = a * math.sin(2.0 * math.pi * self.mode_frequency_hz() * self._explore_t)
+        R = quat.to_matrix(s.state.orientation[b])
+        return ((body.render_rest + w * shape) @ R.T + s.state.position[b]).astype(np.float32)
 
-    # ---- drawing -----------------------------------------------------------------------
+    # ---- drawing and stats -------------------------------------------------------------
     def frame(self) -> Frame:
         """Snapshot of what to draw now."""
         with self.lock:
-            pos = self._mode_positions() if self.explore else self.sim.render_positions()
-            disp = np.linalg.norm(pos - self._rest32, axis=1) if self.color_by_displacement else None
-            nodes = None
+            s = self.scene
+            verts = [s.vertices(b).astype(np.float32) for b in range(self.n_bodies)]
+            if self.explore:
+                verts[self.explore_body] = self._mode_vertices()
+            grabs = [(g.point.position(verts[g.body].astype(np.float64), self._faces[g.body]), g.applied.copy())
+                     for g in self.grabs.values()]
+            pins = [(pid, s.point_positions(c.body, c.points)[0]) for pid, c in self.pins.items()]
+            disp = nodes = None
+            if self.color_by_displacement:
+                disp = []
+                for b, body in enumerate(s.bodies.bodies):
+                    R = quat.to_matrix(s.state.orientation[b])
+                    rigid = body.render_rest @ R.T + s.state.position[b]
+                    disp.append(np.linalg.norm(verts[b] - rigid, axis=1).astype(np.float32))
             if self.show_tets:
-                nodes = np.asarray(self.sim.node_positions(), np.float32)
-            pins = [(p.pin_id, p.position.copy()) for p in self.pins.values()]
-            targets = [d.target.copy() for d in self.drags.values()]
-            return Frame(pos, disp, nodes, pins, targets, self.sim.time, self._serial)
+                nodes = [s.positions(b).astype(np.float32) for b in range(self.n_bodies)]
+            return Frame(verts, grabs, s.time, self._serial, self.generation, pins, disp, nodes)
 
     def describe(self) -> dict:
-        """The parameters and live figures, JSON-ready (the stats panel and tests read it)."""
+        """Parameters and live figures, JSON-ready (the stats panel and tests read it)."""
         with self.lock:
-            st = self.stats
+            s, st = self.scene, self.stats
+            e = s.energies()
+            kin, ela, pot = (float(np.sum(e[k])) for k in ("kinetic", "elastic", "potential"))
             return {
-                "sim_time": self.sim.time, "steps": self.sim.steps, "dt": self.dt, "paused": self.paused,
-                "time_scale": self.time_scale, "stiffness_scale": self.stiffness_scale,
-                "damping": list(self.damping), "n_active_modes": self.n_active_modes, "n_modes": self.model.n_modes,
-                "gravity": self.gravity, "drag_mode": self.drag_mode, "click_tool": self.click_tool,
-                "n_pins": len(self.pins), "n_drags": len(self.drags), "n_constraints": self.sim.n_constraints,
-                "steps_per_s": st.steps_per_s, "real_time_factor": st.real_time_factor,
-                "frame_ms": st.frame_ms, "frames_per_s": st.frames_per_s, "energy": st.energy,
-                "explore": self.explore, "explore_mode": self.explore_mode,
+                "source": self.source, "n_bodies": self.n_bodies, "sim_time": s.time, "steps": s.n_steps,
+                "dt": self.dt, "paused": self.paused, "time_scale": self.time_scale,
+                "gravity": self.gravity_on and self.gravity_available,
+                "grab_hz": self.grab_hz, "poke_strength": self.poke_strength, "n_grabs": len(self.grabs),
+                "drag_mode": self.drag_mode, "click_tool": self.click_tool, "n_pins": len(self.pins),
+                "stiffness_scale": self.stiffness_scale, "damping_scale": self.damping_scale,
+                "n_active_modes": (max(self.n_modes) if self.n_active_modes is None else self.n_active_modes),
+                "n_modes": max(self.n_modes), "n_constraints": len(s.constraints), "n_drags": len(self.grabs),
+                "explore": self.explore, "explore_body": self.explore_body, "explore_mode": self.explore_mode,
+                "n_anchored": int(np.sum(s.anchored)),
+                "contacts": int(s.contact_count), "steps_per_s": st.steps_per_s,
+                "real_time_factor": st.real_time_factor, "frames_per_s": st.frames_per_s, "frame_ms": st.frame_ms,
+                "kinetic": kin, "elastic": ela, "potential": pot, "energy": kin + ela + pot,
+                "error": self.last_error,
             }
