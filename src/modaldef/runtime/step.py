@@ -299,21 +299,23 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
 
 def modal_targets_step(world: World, state: State, loads, targets):
     """The step of a world of anchored bodies that cannot touch, with position constraints: the
-    exact discrete form of paper 3.4.1 (as Simulation's).  Held forces f (n_rows,) at the points,
-    one per row, put every point on its target at the end of the step: with J (n_rows, n_modes)
-    the rows' modal Jacobian (fixed: anchored frames do not turn) and G the modal position gain of
-    the exact transition, J G J^T f = target - (where the points go without f), solved in the least-
-    squares sense (rows at fixed nodes, or redundant ones, take no force).  Returns (state, None,
-    None, StepInfo), or None when a row's force would exceed its bound (max_force): the general
-    step (bounded force stage) takes over then."""
+    exact discrete form of paper 3.4.1, solved by Simulation's own factorization
+    (runtime.constraints.factor_constraints).  Held forces f (n_rows,) at the points, one per row,
+    put every point on its target at the end of the step: with J (n_rows, n_modes) the rows' modal
+    Jacobian (fixed: anchored frames do not turn) and G the modal position gain of the exact
+    transition, J G J^T f = target - (where the points go without f), in the least-squares,
+    minimum-norm sense (rows at fixed nodes, or redundant ones, take no force).  Returns (state,
+    None, None, StepInfo), or None when a row's force would exceed its bound (max_force): the
+    general step (bounded force stage) takes over then."""
+    from .constraints import DEFAULT_RCOND, factor_constraints
+
     bodies, tr = world.bodies, world.transitions(world.dt)
     h = world.dt
     rows = targets.rows_at(state.time + h)
-    F, tau, g = external_forces(world, state, loads)
+    _, _, g = external_forces(world, state, loads)
     modal = state.modal
-    free = tr.col_z * modal[0] + tr.col_v * modal[1] + tr.hold * g         # (2, n_modes) without f
-    # J, the rows' rest values and the pseudoinverse of J G J^T depend on the points and the
-    # transition only (anchored frames stay put): kept with the transitions, by the targets' key
+    # J, the rows' rest values and the factor depend on the points and the transition only
+    # (anchored frames stay put): kept with the transitions, by the targets' key
     cache = world.transitions.__dict__.setdefault("_modal_targets", {})
     key = (getattr(targets, "key", None), h)
     got = cache.get(key) if key[0] is not None else None
@@ -325,24 +327,21 @@ def modal_targets_step(world: World, state: State, loads, targets):
             d_local = rows.direction[sel] @ R                               # R^T d per row
             J[sel, bodies.modes_of(b)] = np.einsum("ri,rik->rk", d_local, Bp)
             rest[sel] = np.einsum("ri,ri->r", d_local, X) + rows.direction[sel] @ state.position[b]
-        # least squares: rows at fixed nodes, or redundant ones, take no force
-        K_pinv = np.linalg.pinv((J * tr.hold[0]) @ J.T, rcond=1e-12, hermitian=True)
-        got = (J, rest, K_pinv)
+        got = (rest, factor_constraints(J, np.zeros(len(rows), np.int64), J, tr, DEFAULT_RCOND))
         if key[0] is not None:
             cache[key] = got
             if len(cache) > 8:
                 cache.pop(next(iter(cache)))
-    J, rest, K_pinv = got
-    resid = rest - np.einsum("ri,ri->r", rows.direction, rows.world_b) + J @ free[0]   # d . (p - target)
-    f = -(K_pinv @ resid)
+    rest, fac = got
+    goal = np.einsum("ri,ri->r", rows.direction, rows.world_b) - rest          # d . target - d . p(0)
+    rhs = fac.weights * goal - fac.predict @ np.concatenate([modal[0], modal[1], g])
+    y = fac.left @ rhs
+    f = fac.right @ y                                                       # (n_rows,) [N]
     if np.any(f < rows.lower) or np.any(f > rows.upper):
         return None
-    gc = J.T @ f
-    new_modal = free + tr.hold * gc
+    new_modal = tr.col_z * modal[0] + tr.col_v * modal[1] + tr.hold * (g + fac.modal @ y)
     new = State(state.time + h, state.position.copy(), state.orientation.copy(), state.velocity.copy(),
                 state.angular_momentum.copy(), new_modal)
-    if bodies.active is not None:
-        new.modal[:, ~bodies.active] = 0.0
     info = StepInfo(n_substeps=1, constraint_impulses=h * f)
     targets.used += h * f
     return new, None, None, info
