@@ -152,7 +152,7 @@ def test_a_click_pokes_a_body(session):
     x0 = c.scene.body_positions[1]
     (u, v), = project(cam, x0 + [0.0, 0.0, 0.1])[0]      # the small box's top face
     page.mouse.click(u, v)
-    assert wait_for(lambda: any(e.startswith("poke body 1") for e in c.events), timeout=10)
+    assert wait_for(lambda: any(e.startswith("poke body 1") for e in c.events), timeout=10), (c.events, viewer.camera_moves, c.describe())
     # Knocked along the view ray: it slides away from the camera, over the ground.
     ray = (x0 - cam.position) / np.linalg.norm(x0 - cam.position)
     assert wait_for(lambda: (c.scene.body_positions[1] - x0)[:2] @ ray[:2] > 0.005, timeout=10)

@@ -50,7 +50,7 @@ def scene_file(tmp_path):
 
 @pytest.fixture
 def viewer(scene_file):
-    v = Viewer(ViewerController.from_toml(scene_file), port=0, fps=60, shadows=False).start()
+    v = Viewer(ViewerController.from_toml(scene_file), port=0, fps=60, shadows=False, wait_for_viewer=False).start()
     yield v
     v.stop()
 

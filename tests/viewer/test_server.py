@@ -31,7 +31,7 @@ def wait_for(cond, timeout=5.0, step=0.02):
 
 @pytest.fixture
 def viewer(blob_model):
-    v = model_viewer(blob_model, port=0, fps=60, shadows=False, environment=False).start()
+    v = model_viewer(blob_model, port=0, fps=60, shadows=False, environment=False, wait_for_viewer=False).start()
     yield v
     v.stop()
 

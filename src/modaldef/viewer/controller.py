@@ -33,6 +33,19 @@ from ..rigid import quaternion as quat
 from ..runtime.points import Points
 from .picking import SurfacePoint, nearest_surface_point, ray_point_distance, ray_triangles, vertex_faces
 
+def _states_duration(path) -> bool:
+    """Whether the scene file sets `duration` itself (the default is for offline runs: live, a
+    scene without one runs until stopped)."""
+    import tomllib
+
+    from ..fileio import read_text
+
+    try:
+        return "duration" in tomllib.loads(read_text(path, "scene file", ""))
+    except Exception:  # noqa: BLE001 - read_scene has already said what is wrong with a bad file
+        return False
+
+
 DRAG_MODES = ("constraint", "spring")
 CLICK_TOOLS = ("poke", "pin")
 PIN_MODIFIER = "shift"
@@ -144,12 +157,16 @@ class ViewerController:
     file's or model's name, for messages; max_lag [s]: the most wall time caught up in one advance()
     (beyond it the simulation runs slower than real time instead of piling up lag); gravity_on:
     start with the scene's gravity on (else weightless until switched on); drag_mode: the initial
-    drag mode (default "constraint" when every body is anchored, else "spring").
+    drag mode (default "constraint" when every body is anchored, else "spring"); duration [s]: the
+    scene's length (None: it runs until stopped; from_toml: the file's `duration` where it sets
+    one): there the clock holds ("finished") or, with
+    `loop` on, the scene starts again.  While `waiting` (the viewer sets it until a browser
+    connects, and again when the last one leaves) the clock does not run either.
     Build one with :meth:`from_toml` (a scene file) or :meth:`from_model` (one model).
     """
 
     def __init__(self, build, source: str = "scene", max_lag: float = 0.05, gravity_on: bool = True,
-                 drag_mode: str | None = None):
+                 drag_mode: str | None = None, duration: float | None = None):
         if not callable(build):
             raise TypeError("build must be a callable returning a Scene")
         self._build = build
@@ -157,6 +174,12 @@ class ViewerController:
         self.max_lag = float(max_lag)
         self.lock = threading.RLock()
         self.paused = False
+        self.waiting = False                   # no one is watching: the clock waits (see connected())
+        if duration is not None and not (duration > 0 and math.isfinite(duration)):
+            raise OptionError(f"duration must be a positive number of seconds, got {duration}")
+        self.duration = None if duration is None else float(duration)
+        self.loop = False
+        self.finished = False                  # the clock reached `duration` and holds
         self.time_scale = 1.0
         self.grab_hz = GRAB_HZ
         self.poke_strength = 1.0
@@ -207,6 +230,8 @@ class ViewerController:
                 spec["dt"] = float(dt)
             return Scene(spec)
 
+        spec = read_scene(path)                  # a bad file says what is wrong before anything else
+        kw.setdefault("duration", spec["duration"] if _states_duration(path) else None)
         return cls(build, source=path.name, **kw)
 
     @classmethod
@@ -657,12 +682,14 @@ class ViewerController:
             if self.explore:
                 self._explore_t += max(float(wall_dt), 0.0) * self.time_scale
                 self._changed()
-            if self.paused or self.explore:
+            if self.paused or self.explore or self.waiting or self.finished:
                 self._debt = 0.0
                 due = 0
             else:
                 self._debt += min(max(float(wall_dt), 0.0), self.max_lag) * self.time_scale
                 due = int(self._debt / self.dt + 1e-9)
+                if self.duration is not None:          # not past the end
+                    due = min(due, max(0, int(math.ceil((self.duration - self.scene.time) / self.dt - 1e-9))))
             gen = self.generation
             chunk = max(1, min(due, self._chunk_steps()))
         taken = 0
@@ -687,7 +714,47 @@ class ViewerController:
                 self._debt = self._debt % self.dt        # behind: drop the whole steps left, do not pile up
             self.stats.add_steps(taken, self.dt)
             self.stats.roll()
+            if (self.duration is not None and self.generation == gen and not self.finished
+                    and self.scene.time >= self.duration - 0.5 * self.dt):
+                self._at_end()
         return taken
+
+    def _at_end(self) -> None:
+        """The clock reached `duration`: start again (loop) or hold ("finished")."""
+        if self.loop:
+            if self.reset():
+                self._log("loop: started again")
+                return
+        self.finished = True
+        self._debt = 0.0
+        self._log(f"finished at t = {self.scene.time:.2f} s: Reset, or switch Loop on")
+        self._changed()
+
+    def set_loop(self, on: bool) -> None:
+        """At `duration`, start the scene again (on) or hold it (off); switching it on when the
+        scene has finished starts it again at once."""
+        with self.lock:
+            self.loop = bool(on)
+            if self.loop and self.finished:
+                self.reset()
+
+    def connected(self, n_clients: int) -> None:
+        """A browser connected; `n_clients` are connected now.  The first one after none starts the
+        clock (the scene from its start: one that ran or finished unwatched starts again)."""
+        with self.lock:
+            if n_clients >= 1 and self.waiting:
+                if self.scene.time > 0 or self.finished:
+                    self.reset()
+                self.waiting = False
+                self._debt = 0.0
+                self._restart_stats()
+
+    def disconnected(self, n_clients: int) -> None:
+        """A browser left; `n_clients` are still connected.  With none left the clock waits."""
+        with self.lock:
+            if n_clients <= 0:
+                self.waiting = True
+                self._debt = 0.0
 
     _step_cost = 0.0
 
@@ -727,6 +794,7 @@ class ViewerController:
             return False
         with self.lock:
             self._install(scene)
+            self.finished = False
             self.last_error = None
             self._log("reset")
             return True
@@ -904,6 +972,7 @@ class ViewerController:
             return {
                 "source": self.source, "n_bodies": self.n_bodies, "sim_time": s.time, "steps": s.n_steps,
                 "dt": self.dt, "paused": self.paused, "time_scale": self.time_scale,
+                "waiting": self.waiting, "finished": self.finished, "duration": self.duration, "loop": self.loop,
                 "gravity": self.gravity_on and self.gravity_available,
                 "grab_hz": self.grab_hz, "poke_strength": self.poke_strength, "n_grabs": len(self.grabs),
                 "drag_mode": self.drag_mode, "click_tool": self.click_tool, "n_pins": len(self.pins),

@@ -27,6 +27,7 @@ PALETTE = [(235, 150, 90), (90, 150, 235), (120, 200, 110), (230, 200, 80), (200
 GROUND_COLOR = (205, 208, 212)
 GRAB_COLOR = (40, 200, 90)
 TET_COLOR = (40, 90, 160)
+READY_AFTER = 10.0     # [s] a client whose camera never reports the initial view counts as shown after this
 FIXED_COLOR = (60, 60, 60)
 
 
@@ -82,13 +83,15 @@ class Viewer(ViserApp):
     surface updates sent per second at most; title: page title (default the scene's title or the
     source's name); shadows: cast shadows; environment: image-based lighting (viser's environment
     map).  Software WebGL (no GPU) draws much faster without either: its first frame with the
-    environment map takes seconds.  grid: a faint grid just below the bodies when the scene has no
-    ground (scale and up).  `start()` (or a `with` block) starts it, `stop()` stops it.
+    environment map takes seconds (and its reflections wash body colours out: off by default).  grid: a faint grid just below the bodies when the scene has no ground (scale and
+    up).  wait_for_viewer: the clock waits until a browser connects (and again when the last one
+    leaves; the next starts the scene again); follow: the camera follows the bodies when they
+    leave the view (a GUI toggle).  `start()` (or a `with` block) starts it, `stop()` stops it.
     """
 
     def __init__(self, controller: ViewerController, *, host: str = "127.0.0.1", port: int = 8080,
-                 fps: float = 60.0, title: str | None = None, shadows: bool = True, environment: bool = True,
-                 grid: bool = True):
+                 fps: float = 60.0, title: str | None = None, shadows: bool = True, environment: bool = False,
+                 grid: bool = True, wait_for_viewer: bool = True, follow: bool = True):
         self._init_serving(host, port, fps)
         if not isinstance(controller, ViewerController):
             raise TypeError("Viewer needs a ViewerController (ViewerController.from_model(model) for a model)")
@@ -112,6 +115,12 @@ class Viewer(ViserApp):
         self._shown: dict = {}
         self._glb_t = 0.0
         self._tet_sent: list = []
+        self.wait_for_viewer, self.follow = bool(wait_for_viewer), bool(follow)
+        import threading
+
+        self._clients: dict = {}          # client id -> {"since": connect time, "ready": shows the scene}
+        self._clients_lock = threading.Lock()
+        self.camera_moves = 0             # times the camera was moved to keep the bodies in view
 
     thread_prefix = "modaldef"
 
@@ -120,6 +129,46 @@ class Viewer(ViserApp):
         with self.controller.lock:
             self._build_scene()
         self._build_gui()
+        if self.wait_for_viewer:
+            self.controller.waiting = True                  # the first browser that shows it starts the clock
+
+        @self.server.on_client_connect
+        def _(client) -> None:
+            with self._clients_lock:
+                self._clients[client.client_id] = {"since": time.monotonic(), "ready": False}
+
+        @self.server.on_client_disconnect
+        def _(client) -> None:
+            with self._clients_lock:
+                gone = self._clients.pop(client.client_id, None)
+                n = sum(1 for v in self._clients.values() if v["ready"])
+            if gone is not None and gone["ready"] and self.wait_for_viewer:
+                self.controller.disconnected(n)
+
+    def _ready_clients(self) -> list:
+        """The clients whose page shows the scene: their camera reports the initial view (a page
+        takes a few seconds to get there in software WebGL), or they connected READY_AFTER ago.
+        The first one starts the clock (wait_for_viewer)."""
+        look = np.asarray(self.server.initial_camera.look_at, float)
+        now, ready, started = time.monotonic(), [], 0
+        clients = self.server.get_clients()
+        with self._clients_lock:
+            for cid, client in clients.items():
+                st = self._clients.get(cid)
+                if st is None:
+                    continue
+                if not st["ready"]:
+                    cam = client.camera
+                    shown = bool(cam.image_width) and np.linalg.norm(np.asarray(cam.look_at) - look) < 1e-6 * (
+                        1.0 + np.linalg.norm(look))
+                    if shown or now - st["since"] > READY_AFTER:
+                        st["ready"] = True
+                        started += 1
+                if st["ready"]:
+                    ready.append(client)
+        if started and self.wait_for_viewer:
+            self.controller.connected(len(ready))
+        return ready
 
     # ---- loops -------------------------------------------------------------------------
     def _sim_loop(self) -> None:
@@ -181,8 +230,8 @@ class Viewer(ViserApp):
             v = np.concatenate([sc.vertices(b) for b in range(sc.n_bodies)])
             low = c.center + (float((v @ up).min()) - float(c.center @ up)) * up
             self.scale_grid = s.scene.add_grid(
-                "/scale_grid", width=3 * size, height=3 * size, cell_size=nice_step(size / 20),
-                section_size=nice_step(size / 4), plane_opacity=0.0,
+                "/scale_grid", width=3 * size, height=3 * size, cell_size=nice_step(size / 8),
+                section_size=nice_step(size / 2), plane_opacity=0.0,
                 shadow_opacity=0.2 if self.shadows else 0.0,
                 wxyz=tuple(float(x) for x in rotation_to(up)), position=tuple(float(x) for x in low))
         for i, g in enumerate(sc.collision.grounds):
@@ -363,6 +412,11 @@ class Viewer(ViserApp):
             h["step"] = g.add_button("Step one frame", hint=f"{c.steps_per_frame} steps of {c.dt:g} s")
             h["reset"] = g.add_button("Reset", hint="rebuild the scene from its file (edits show up)")
             h["time_scale"] = g.add_slider("Time scale", 0.05, 2.0, 0.05, 1.0, hint="slow motion below 1")
+            if c.duration is not None:
+                h["loop"] = g.add_checkbox("Loop", c.loop, hint=f"start again at the scene's end (t = {c.duration:g} s) "
+                                                                "instead of holding there")
+            h["follow"] = g.add_checkbox("Follow the bodies", self.follow,
+                                         hint="move the camera when the bodies leave the view")
             h["gravity"] = g.add_checkbox("Gravity", c.gravity_on and c.gravity_available, disabled=not c.gravity_available,
                                           hint="switch the scene's gravity off and on" if c.gravity_available
                                           else "the scene has no gravity")
@@ -413,6 +467,9 @@ class Viewer(ViserApp):
         h["step"].on_click(lambda e: c.single_step())
         h["reset"].on_click(lambda e: (c.reset(), self._update_stats()))
         h["time_scale"].on_update(lambda e: c.set_time_scale(h["time_scale"].value))
+        if "loop" in h:
+            h["loop"].on_update(lambda e: c.set_loop(h["loop"].value))
+        h["follow"].on_update(lambda e: setattr(self, "follow", bool(h["follow"].value)))
         h["gravity"].on_update(lambda e: c.set_gravity(h["gravity"].value and c.gravity_available))
         h["grab_hz"].on_update(lambda e: c.set_grab_stiffness(h["grab_hz"].value))
         h["poke"].on_update(lambda e: c.set_poke_strength(h["poke"].value))
@@ -464,20 +521,71 @@ class Viewer(ViserApp):
             pace += f" (slow motion {d['time_scale']:g}x)" if d["time_scale"] < 1 else f" ({d['time_scale']:g}x)"
         frames = (f"frames/s: **{d['frames_per_s']:.1f}**, frame time {d['frame_ms']:.2f} ms" if d["frames_per_s"]
                   else "frames/s: 0 (nothing moved)")
-        lines = [f"t = **{d['sim_time']:.2f} s** · {d['steps']:,} steps of {d['dt']:g} s",
+        clock = f"t = **{d['sim_time']:.2f} s**"
+        if d["duration"] is not None:
+            clock += f" of {d['duration']:g} s"
+        lines = [f"{clock} · {d['steps']:,} steps of {d['dt']:g} s",
                  f"steps/s: **{d['steps_per_s']:,.0f}** · {pace}", frames,
                  f"contacts: **{d['contacts']}** · grabs: {d['n_grabs']} · pins: {d['n_pins']} · "
                  f"modes: {d['n_active_modes']} / {d['n_modes']}",
                  (f"energy [J]: kinetic {d['kinetic']:.3g} · elastic {d['elastic']:.3g} · potential "
                   f"{d['potential']:.3g} · total **{d['energy']:.4g}**")]
+        if d["waiting"]:
+            lines.insert(0, "**waiting for a viewer**: the clock starts when a browser connects")
+        elif d["finished"]:
+            lines.insert(0, f"**finished** at t = {d['sim_time']:.2f} s: press **Reset**, or switch **Loop** on")
         if d["error"]:
             lines.append(f"**{d['error']}**")
         text = "  \n".join(lines)
         return text
 
+    def _follow_camera(self, clients) -> None:
+        """Keep the bodies in every client's view: when part of their surfaces leaves it, move the
+        camera (keeping its direction) to centre their bounding box, backing off if it is too big
+        (not while a body is grabbed)."""
+        c = self.controller
+        with c.lock:
+            if c.grabs:
+                return                                       # never under the user's hand
+            v = np.concatenate([c.scene.vertices(b) for b in range(c.n_bodies)])
+        lo, hi = v.min(0), v.max(0)
+        centre, radius = 0.5 * (lo + hi), 0.5 * float(np.linalg.norm(hi - lo)) or 1e-3
+        pts = v[::max(1, len(v) // 2000)]                    # the surfaces, not their box's corners
+        import viser.transforms as tf
+
+        for client in clients:
+            cam = client.camera
+            w, h = float(cam.image_width or 0), float(cam.image_height or 0)
+            if w <= 0 or h <= 0:
+                continue
+            R = tf.SO3(np.asarray(cam.wxyz)).as_matrix()
+            pos, look = np.asarray(cam.position, float), np.asarray(cam.look_at, float)
+            pc = (pts - pos) @ R                              # camera frame: +z forward
+            t_v = math.tan(0.5 * float(cam.fov))
+            t_h = t_v * w / h
+            inside = (pc[:, 2] > 0) & (np.abs(pc[:, 0]) <= 0.98 * t_h * pc[:, 2]) & \
+                (np.abs(pc[:, 1]) <= 0.98 * t_v * pc[:, 2])
+            if inside.all():
+                continue
+            back = pos - look
+            dist = float(np.linalg.norm(back)) or 1.0
+            need = 1.2 * radius / math.sin(math.atan(min(t_v, t_h)))
+            new_look = centre
+            new_pos = new_look + back / dist * max(dist, need)
+            with client.atomic():
+                # (viser's position setter carries look_at along: set look_at after it)
+                cam.position = tuple(float(x) for x in new_pos)
+                cam.look_at = tuple(float(x) for x in new_look)
+            self.camera_moves += 1
+
     def _update_stats(self) -> None:
         h, c = self.gui, self.controller
+        ready = self._ready_clients()
+        if self.follow and ready:
+            self._follow_camera(ready)
         h["stats"].content = self._stats_text()
+        if "loop" in h and h["loop"].value != c.loop:
+            h["loop"].value = c.loop
         if h["pause"].value != c.paused:                     # paused by a failed step
             h["pause"].value = c.paused
         if "explore" in h and h["explore"].value != c.explore:   # the explorer ends on interaction
