@@ -1,0 +1,105 @@
+"""What a new user sees in the first seconds of each shipped example scene, in a real browser.
+
+For every examples/*/scene.toml, opened in headless Chromium as `modaldef view` serves it: the
+clock waits for the page and starts near zero once it shows the scene; on the first frames every
+body is inside the view, and each body's visible pixels are drawn in its own colour (not washed
+out, not swallowed by the ground).  Screenshots go to tests/artifacts/viewer/first_<name>.png.
+Like tests/viewer/test_browser.py (whose helpers this reuses) it fails without Chromium unless
+MODALDEF_SKIP_BROWSER=1.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from .test_browser import ARGS, CHROMIUM, project, screenshot, sync_api, wait_for
+
+EXAMPLES = sorted((Path(__file__).resolve().parents[2] / "examples").glob("*/scene.toml"))
+VIEWPORT = {"width": 900, "height": 560}
+
+
+@pytest.fixture(scope="module")
+def browser():
+    pw = sync_api.sync_playwright().start()
+    b = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+    try:
+        yield b
+    finally:
+        b.close()
+        pw.stop()
+
+
+def _visible_points(c, cam, b: int, n: int = 24) -> np.ndarray:
+    """Up to n vertices of body b that the camera sees (the first surface along the ray is b's,
+    at the vertex), pulled a little towards the body's visible centre (off its silhouette edge)."""
+    V = c.vertices(b)
+    pick = np.linspace(0, len(V) - 1, min(len(V), 400)).astype(int)
+    seen = []
+    for i in pick:
+        hit = c.pick(cam.position, V[i] - cam.position)
+        if hit is not None and hit.body == b and np.linalg.norm(hit.position - V[i]) < 1e-3 * c.size:
+            seen.append(V[i])
+    seen = np.array(seen)
+    if len(seen) > n:
+        seen = seen[np.linspace(0, len(seen) - 1, n).astype(int)]
+    return seen
+
+
+@pytest.mark.parametrize("path", EXAMPLES, ids=[p.parent.name for p in EXAMPLES])
+def test_first_frames_show_every_body_in_its_colour(browser, path):
+    from modaldef.viewer.controller import ViewerController
+    from modaldef.viewer.server import Viewer, body_color
+
+    c = ViewerController.from_toml(path)
+    viewer = Viewer(c, port=0, fps=30, shadows=False).start()
+    page = browser.new_page(viewport=VIEWPORT)
+    try:
+        assert c.waiting and c.scene.time == 0.0           # nobody watching yet: the clock waits
+        page.goto(viewer.url, timeout=30_000)
+        assert wait_for(lambda: not c.waiting, timeout=30, step=0.05), "the page never showed the scene"
+        t_start = c.scene.time
+        assert t_start < 0.6, t_start                       # it starts when the page shows it
+        client = next(iter(viewer.server.get_clients().values()))
+        cam = client.camera
+        # software WebGL's notice sits over the view's corner: close it (a user with a GPU never sees it)
+        notice = page.locator(".mantine-Notification-closeButton")
+        if wait_for(lambda: notice.count() > 0, timeout=3):
+            notice.first.click()
+        with c.lock:
+            c.set_paused(True)                              # hold the first second still to look at it
+            verts = [c.vertices(b) for b in range(c.n_bodies)]
+            pts = [_visible_points(c, cam, b) for b in range(c.n_bodies)]
+        w, h = cam.image_width, cam.image_height
+        for b, V in enumerate(verts):
+            uv, depth = project(cam, V)
+            assert (depth > 0).all(), f"body {b} is behind the camera"
+            assert (uv[:, 0] > 0).all() and (uv[:, 0] < w).all() and (uv[:, 1] > 0).all() and (uv[:, 1] < h).all(), \
+                f"body {b} is not all inside the view"
+        # the bodies' colours where they are seen (software WebGL needs a few frames)
+        want = [np.array(body_color(c.scene.spec["body"][b], b), float) for b in range(c.n_bodies)]
+
+        def coloured():
+            img = screenshot(page, f"first_{path.parent.name}.png")
+            ok = []
+            for b, P in enumerate(pts):
+                if not len(P):
+                    ok.append(True)                          # hidden behind another body
+                    continue
+                uv, _ = project(cam, P)
+                centre = uv.mean(0)
+                px = np.round(centre + 0.85 * (uv - centre)).astype(int)
+                px = px[(px[:, 0] >= 0) & (px[:, 0] < w) & (px[:, 1] >= 0) & (px[:, 1] < h)]
+                got = np.median(img[px[:, 1], px[:, 0]], axis=0)
+                # hue: the colour's direction away from grey; shading scales it, the ground has none
+                a, g = got - got.mean(), want[b] - want[b].mean()
+                ok.append(bool(a @ g > 0.8 * np.linalg.norm(a) * np.linalg.norm(g) and np.linalg.norm(a) > 0.3 *
+                               np.linalg.norm(g)))
+            return all(ok) or None
+
+        assert wait_for(coloured, timeout=20, step=0.5), f"a body is not drawn in its colour ({path.parent.name})"
+    finally:
+        page.close()
+        viewer.stop()
