@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench clean
+.PHONY: demo test bench js clean
 
 $(STAMP): pyproject.toml
 	PY="$(PY)" sh tools/system-packages.sh
@@ -18,13 +18,18 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/modaldef demo
 
-test: $(STAMP)
+# JavaScript tools of the export tests and the web player's three.js bundle (tools/js, npm ci)
+js:
+	sh tools/js/setup.sh
+
+test: $(STAMP) js
 	$(BIN)/python -m pytest -q tests
 
-bench: $(STAMP)
+bench: $(STAMP) js
 	$(BIN)/python benchmarks/bench_runtime.py
 	$(BIN)/python benchmarks/bench_scene.py
+	$(BIN)/python benchmarks/bench_export.py
 	$(BIN)/python benchmarks/physics_figures.py --readme
 
 clean:
-	rm -rf $(VENV) build *.egg-info src/*.egg-info
+	rm -rf $(VENV) build *.egg-info src/*.egg-info src/modaldef/export/_web/three-bundle.js

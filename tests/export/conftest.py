@@ -1,0 +1,78 @@
+"""Export tests: small models (precomputed once per session), the Khronos glTF validator under Node.
+
+The JavaScript tools come from tools/js (pinned by its package-lock.json), installed into build/js
+by tools/js/setup.sh, which the first test that needs them runs.  A missing Node fails these tests
+loudly: CI must install it (Debian: nodejs, npm).
+"""
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+import modaldef
+
+ROOT = Path(__file__).resolve().parents[2]
+VALIDATOR = ROOT / "build" / "js" / "node_modules" / "gltf-validator"
+BUNDLE = ROOT / "src" / "modaldef" / "export" / "_web" / "three-bundle.js"
+
+BEAM_CLAMP = [(-1.0, -1.0, -1.0, 1e-6, 1.0, 1.0)]
+
+
+def js_tools() -> str:
+    """Path of node, after making sure tools/js/setup.sh has installed the validator and the bundle."""
+    node = shutil.which("node")
+    if node is None:
+        raise RuntimeError("the export tests need Node.js >= 18 and npm for the Khronos glTF validator "
+                           "(Debian: apt-get install nodejs npm)")
+    lock = ROOT / "tools" / "js" / "package-lock.json"
+    installed = ROOT / "build" / "js" / "package-lock.json"
+    if not (VALIDATOR.exists() and BUNDLE.exists() and installed.exists()
+            and installed.read_bytes() == lock.read_bytes()):
+        subprocess.run(["sh", str(ROOT / "tools" / "js" / "setup.sh")], check=True, timeout=600)
+    return node
+
+
+def validate(*paths) -> list[dict]:
+    """Khronos glTF-Validator reports (one dict per file: errors, warnings, infos, hints, messages)."""
+    node = js_tools()
+    res = subprocess.run([node, str(ROOT / "tools" / "js" / "validate.js"), *map(str, paths)],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    return [json.loads(line) for line in res.stdout.splitlines() if line.strip()]
+
+
+def assert_valid(*paths) -> None:
+    """No errors and no warnings from the validator on any of the files."""
+    for rep in validate(*paths):
+        bad = [m for m in rep["messages"] if m["severity"] <= 1]
+        assert rep["errors"] == 0 and rep["warnings"] == 0, (rep["file"], bad)
+
+
+@pytest.fixture(scope="session")
+def beam():
+    """Clamped beam (anchored), 12 modes; its clamped end does not move (sparse targets)."""
+    return modaldef.precompute("beam:1,0.1,0.1:12", fix_box=BEAM_CLAMP, modes=12, young=2e5, poisson=0.4)
+
+
+@pytest.fixture(scope="session")
+def box():
+    """A free box, 8 modes."""
+    return modaldef.precompute("box:0.4,0.2,0.2:4,2,2", modes=8, young=2e5)
+
+
+@pytest.fixture(scope="session")
+def big_anchored():
+    """163,842 render vertices (uint32 indices, sparse indices), feet clamped, 4 modes."""
+    return modaldef.precompute("blob:0.6:7", fix_box=[(-1.0, -1.0, -1.0, 1.0, 1.0, -0.14)], modes=4,
+                               young=2e5, poisson=0.4, embed=True, lattice=4)
+
+
+@pytest.fixture(scope="session")
+def half_clamped():
+    """A beam clamped along its first half: half its render vertices never move (sparse wins)."""
+    return modaldef.precompute("beam:1,0.1,0.1:12", fix_box=[(-1.0, -1.0, -1.0, 0.5 + 1e-6, 1.0, 1.0)], modes=6,
+                               young=2e5, poisson=0.4)
