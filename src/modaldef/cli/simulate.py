@@ -1,4 +1,5 @@
-"""`modaldef simulate SCENE -o OUT`: run a free-body scene file to an .npz of arrays or an .mp4 video."""
+"""`modaldef simulate SCENE -o OUT`: run a free-body scene file to an .npz of arrays, an .mp4 video
+or an animated glTF (.glb / .gltf)."""
 from __future__ import annotations
 
 import argparse
@@ -12,9 +13,10 @@ from ..errors import OptionError
 def add_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser("simulate", help="run a scene file (free bodies, ground, joints) to .npz or .mp4",
                        description="Run a scene (TOML; see docs/scenes.md) and write the result: .npz "
-                                   "(arrays per frame) or .mp4 (rendered offscreen).")
+                                   "(arrays per frame), .mp4 (rendered offscreen) or .glb/.gltf (animated glTF: "
+                                   "a node per body, its frame and modal coordinates as animation channels).")
     p.add_argument("scene", help="scene file (.toml)")
-    p.add_argument("-o", "--output", required=True, help="output file: .npz or .mp4")
+    p.add_argument("-o", "--output", required=True, help="output file: .npz, .mp4, .glb or .gltf")
     p.add_argument("--duration", type=float, default=None, help="override the scene's duration [s]")
     p.add_argument("--fps", type=float, default=None, help="override the scene's output frame rate")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -25,8 +27,8 @@ def run(args) -> int:
     from ..runtime.scene import Scene
 
     out = Path(args.output)
-    if out.suffix.lower() not in (".npz", ".mp4"):
-        raise OptionError(f"-o/--output must end in .npz or .mp4, got '{out}'")
+    if out.suffix.lower() not in (".npz", ".mp4", ".glb", ".gltf"):
+        raise OptionError(f"-o/--output must end in .npz, .mp4, .glb or .gltf, got '{out}'")
     if args.duration is not None and not args.duration >= 0:
         raise OptionError(f"--duration must be >= 0, got {args.duration}")
     if args.fps is not None and not args.fps > 0:
@@ -41,6 +43,10 @@ def run(args) -> int:
         from ..export.video import save_npz
 
         save_npz(out, rec)
+    elif out.suffix.lower() in (".glb", ".gltf"):
+        from ..export.gltf import write_scene_gltf
+
+        write_scene_gltf(out, scene, rec)
     else:
         from ..export.video import write_video
 
