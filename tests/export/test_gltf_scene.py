@@ -116,7 +116,6 @@ def test_reconstruction_equals_npz_vertices(outputs, ext):
             err = np.abs(V - rec[f"vertices_{b}"][i]).max() / np.abs(rec[f"vertices_{b}"][i]).max()
             worst = max(worst, err)
     # float32 positions, quaternions, weights and targets: a few float32 ulps of the coordinates
-    print("worst relative reconstruction error", worst)
     assert worst <= 8 * 2.0 ** -24, worst
     # the bodies moved: the check above compares motion, not a still picture
     assert np.abs(rec["vertices_1"][-1] - rec["vertices_1"][0]).max() > 0.01
