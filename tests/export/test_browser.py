@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import modaldef
-from modaldef.export.gltf import model_gltf, write_model_gltf, write_scene_gltf
+from modaldef.export.gltf import write_model_gltf, write_scene_gltf
 from modaldef.export.player import write_player
 from modaldef.runtime import Points
 from modaldef.runtime.oscillators import exact_parts
