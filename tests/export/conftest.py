@@ -11,6 +11,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import modaldef
@@ -76,3 +77,74 @@ def half_clamped():
     """A beam clamped along its first half: half its render vertices never move (sparse wins)."""
     return modaldef.precompute("beam:1,0.1,0.1:12", fix_box=[(-1.0, -1.0, -1.0, 0.5 + 1e-6, 1.0, 1.0)], modes=6,
                                young=2e5, poisson=0.4)
+
+
+# Two free boxes (one model: one shared mesh) on ball joints, a clamped anchored stalk, a ground.
+SCENE = """
+dt = 0.002
+duration = 0.3
+fps = 30
+gravity = [0, 0, -9.81]
+
+[[ground]]
+point = [0, 0, 0]
+
+[[body]]
+name = "upper"
+shape = "box:0.2,0.2,0.2:2,2,2"
+young = 1e5
+modes = 6
+position = [0, 0, 1]
+angular_velocity = [0, 2, 0]
+
+[[body]]
+name = "lower"
+shape = "box:0.2,0.2,0.2:2,2,2"
+young = 1e5
+modes = 6
+position = [0.2, 0, 1]
+velocity = [0, 0.5, 0]
+
+[[body]]
+name = "stalk"
+shape = "beam:0.5,0.05,0.05:8"
+fix_box = [[-1, -1, -1, 1e-6, 1, 1]]
+young = 2e5
+poisson = 0.4
+density = 600
+modes = 5
+orientation = [0.7071067811865476, 0, -0.7071067811865476, 0]
+position = [-0.6, 0, 0]
+
+[[joint]]
+bodies = [0]
+point = [-0.1, -0.1, 1.1]
+
+[[joint]]
+bodies = [0, 1]
+point = [0.1, 0, 1]
+"""
+
+
+@pytest.fixture(scope="session")
+def scene_outputs(tmp_path_factory):
+    """The scene simulated once to every output format: (folder, the .npz arrays)."""
+    from modaldef.cli.main import main
+
+    d = tmp_path_factory.mktemp("scene")
+    scene = d / "scene.toml"
+    scene.write_text(SCENE)
+    for ext in ("npz", "glb", "usda"):       # through the command line
+        assert main(["simulate", str(scene), "-o", str(d / f"out.{ext}"), "--no-progress"]) == 0
+    from modaldef.export.gltf import write_scene_gltf
+    from modaldef.export.usd import write_scene_usd
+    from modaldef.runtime.scene import Scene
+
+    sc = Scene.from_toml(scene)                # and the writers, from one more (deterministic) run
+    rec = sc.run()
+    write_scene_gltf(d / "out.gltf", sc, rec)
+    write_scene_usd(d / "out.usdc", sc, rec)
+    write_scene_usd(d / "out.usd", sc, rec)
+    with np.load(d / "out.npz", allow_pickle=False) as f:
+        rec = {k: f[k] for k in f.files}
+    return d, rec

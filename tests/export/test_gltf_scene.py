@@ -7,67 +7,8 @@ import pytest
 
 from modaldef.cli.main import main
 
-from .conftest import assert_valid
+from .conftest import SCENE, assert_valid
 from .gltf_read import Gltf, quat_matrix
-
-# Two free boxes (one model: one shared mesh) on ball joints, a clamped anchored stalk, a ground.
-SCENE = """
-dt = 0.002
-duration = 0.3
-fps = 30
-gravity = [0, 0, -9.81]
-
-[[ground]]
-point = [0, 0, 0]
-
-[[body]]
-name = "upper"
-shape = "box:0.2,0.2,0.2:2,2,2"
-young = 1e5
-modes = 6
-position = [0, 0, 1]
-angular_velocity = [0, 2, 0]
-
-[[body]]
-name = "lower"
-shape = "box:0.2,0.2,0.2:2,2,2"
-young = 1e5
-modes = 6
-position = [0.2, 0, 1]
-velocity = [0, 0.5, 0]
-
-[[body]]
-name = "stalk"
-shape = "beam:0.5,0.05,0.05:8"
-fix_box = [[-1, -1, -1, 1e-6, 1, 1]]
-young = 2e5
-poisson = 0.4
-density = 600
-modes = 5
-orientation = [0.7071067811865476, 0, -0.7071067811865476, 0]
-position = [-0.6, 0, 0]
-
-[[joint]]
-bodies = [0]
-point = [-0.1, -0.1, 1.1]
-
-[[joint]]
-bodies = [0, 1]
-point = [0.1, 0, 1]
-"""
-
-
-@pytest.fixture(scope="module")
-def outputs(tmp_path_factory):
-    d = tmp_path_factory.mktemp("scene")
-    scene = d / "scene.toml"
-    scene.write_text(SCENE)
-    for ext in ("npz", "glb", "gltf"):
-        assert main(["simulate", str(scene), "-o", str(d / f"out.{ext}"), "--no-progress"]) == 0
-    with np.load(d / "out.npz", allow_pickle=False) as f:
-        rec = {k: f[k] for k in f.files}
-    return d, rec
-
 
 def sampler_output(g, anim, node, path):
     for ch in anim["channels"]:
@@ -79,8 +20,8 @@ def sampler_output(g, anim, node, path):
 
 
 @pytest.mark.parametrize("ext", ["glb", "gltf"])
-def test_reconstruction_equals_npz_vertices(outputs, ext):
-    d, rec = outputs
+def test_reconstruction_equals_npz_vertices(scene_outputs, ext):
+    d, rec = scene_outputs
     g = Gltf(d / f"out.{ext}")
     anim = g.doc["animations"][0]
     root = g.doc["nodes"][g.doc["scenes"][0]["nodes"][0]]
@@ -122,8 +63,8 @@ def test_reconstruction_equals_npz_vertices(outputs, ext):
     assert np.abs(rec["modal_coordinates_2"]).max() > 0
 
 
-def test_shared_mesh_ground_and_validator(outputs):
-    d, rec = outputs
+def test_shared_mesh_ground_and_validator(scene_outputs):
+    d, rec = scene_outputs
     g = Gltf(d / "out.glb")
     nodes = g.doc["nodes"]
     by_name = {n.get("name"): n for n in nodes}
@@ -139,5 +80,5 @@ def test_bad_extension_leaves_nothing(tmp_path, capsys):
     scene = tmp_path / "scene.toml"
     scene.write_text(SCENE)
     assert main(["simulate", str(scene), "-o", str(tmp_path / "out.fbx"), "--no-progress"]) == 2
-    assert "must end in .npz, .mp4, .glb or .gltf" in capsys.readouterr().err
+    assert "must end in .npz, .mp4, .glb, .gltf, .usd, .usda or .usdc" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == [scene]

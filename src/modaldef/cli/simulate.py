@@ -1,5 +1,5 @@
 """`modaldef simulate SCENE -o OUT`: run a free-body scene file to an .npz of arrays, an .mp4 video
-or an animated glTF (.glb / .gltf)."""
+an animated glTF (.glb / .gltf) or a USD point cache (.usd / .usda / .usdc)."""
 from __future__ import annotations
 
 import argparse
@@ -14,9 +14,10 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser("simulate", help="run a scene file (free bodies, ground, joints) to .npz or .mp4",
                        description="Run a scene (TOML; see docs/scenes.md) and write the result: .npz "
                                    "(arrays per frame), .mp4 (rendered offscreen) or .glb/.gltf (animated glTF: "
-                                   "a node per body, its frame and modal coordinates as animation channels).")
+                                   "a node per body, its frame and modal coordinates as animation channels) or "
+                                   ".usd/.usda/.usdc (each body's surface as a USD point cache; needs usd-core).")
     p.add_argument("scene", help="scene file (.toml)")
-    p.add_argument("-o", "--output", required=True, help="output file: .npz, .mp4, .glb or .gltf")
+    p.add_argument("-o", "--output", required=True, help="output file: .npz, .mp4, .glb, .gltf, .usd, .usda or .usdc")
     p.add_argument("--duration", type=float, default=None, help="override the scene's duration [s]")
     p.add_argument("--fps", type=float, default=None, help="override the scene's output frame rate")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -27,8 +28,12 @@ def run(args) -> int:
     from ..runtime.scene import Scene
 
     out = Path(args.output)
-    if out.suffix.lower() not in (".npz", ".mp4", ".glb", ".gltf"):
-        raise OptionError(f"-o/--output must end in .npz, .mp4, .glb or .gltf, got '{out}'")
+    if out.suffix.lower() not in (".npz", ".mp4", ".glb", ".gltf", ".usd", ".usda", ".usdc"):
+        raise OptionError(f"-o/--output must end in .npz, .mp4, .glb, .gltf, .usd, .usda or .usdc, got '{out}'")
+    if out.suffix.lower() in (".usd", ".usda", ".usdc"):
+        from ..export.usd import _pxr
+
+        _pxr()   # usd-core missing: say so before simulating
     if args.duration is not None and not args.duration >= 0:
         raise OptionError(f"--duration must be >= 0, got {args.duration}")
     if args.fps is not None and not args.fps > 0:
@@ -47,6 +52,10 @@ def run(args) -> int:
         from ..export.gltf import write_scene_gltf
 
         write_scene_gltf(out, scene, rec)
+    elif out.suffix.lower() in (".usd", ".usda", ".usdc"):
+        from ..export.usd import write_scene_usd
+
+        write_scene_usd(out, scene, rec)
     else:
         from ..export.video import write_video
 
