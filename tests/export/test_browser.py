@@ -47,10 +47,14 @@ def browser():
 
 
 def open_page(browser, url):
+    """The page at url, and a list that collects its errors and any request for something other than
+    the page itself (the exports are self-contained: no network at run time)."""
     page = browser.new_page(viewport=VIEWPORT)
     errors = []
     page.on("pageerror", lambda e: errors.append(str(e)))
     page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+    page.on("request", lambda r: None if r.url == url or r.url.startswith(("data:", "blob:"))
+            else errors.append(f"request for {r.url}"))
     page.goto(url, timeout=30_000)
     return page, errors
 

@@ -12,7 +12,7 @@ import base64
 import html
 from pathlib import Path
 
-from ..errors import ModaldefError
+from ..errors import ModaldefError, OptionError
 from .gltf import atomic_write_bytes, model_gltf
 
 WEB = Path(__file__).with_name("_web")
@@ -49,6 +49,8 @@ def _inline(js: str) -> str:
 
 def player_html(model, n_modes: int | None = None, title: str = "modaldef player") -> str:
     """The page's text (see the module docstring)."""
+    if model.n_modes == 0:
+        raise OptionError("the model has no elastic modes: the player has nothing to play")
     if not BUNDLE.is_file():
         raise ModaldefError(f"the web player needs three.js bundled at build time ({BUNDLE.name} is missing): "
                             "run `make js` (or `sh tools/js/setup.sh`: Node.js and npm) in the source tree")
