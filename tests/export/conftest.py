@@ -47,10 +47,10 @@ def validate(*paths) -> list[dict]:
 
 
 def assert_valid(*paths) -> None:
-    """No errors and no warnings from the validator on any of the files."""
+    """Nothing at all from the validator on any of the files: no errors, warnings, infos or hints."""
     for rep in validate(*paths):
-        bad = [m for m in rep["messages"] if m["severity"] <= 1]
-        assert rep["errors"] == 0 and rep["warnings"] == 0, (rep["file"], bad)
+        assert (rep["errors"], rep["warnings"], rep["infos"], rep["hints"]) == (0, 0, 0, 0), \
+            (rep["file"], rep["messages"])
 
 
 @pytest.fixture(scope="session")

@@ -19,7 +19,7 @@ from modaldef.export.player import write_player
 from modaldef.runtime import Points
 from modaldef.runtime.oscillators import exact_parts
 
-from .conftest import BUNDLE, js_tools
+from .conftest import BUNDLE, assert_valid, js_tools
 
 # A missing browser fails loudly (CI installs it); set MODALDEF_SKIP_BROWSER=1 to skip on purpose.
 if os.environ.get("MODALDEF_SKIP_BROWSER") == "1":
@@ -106,6 +106,7 @@ def test_three_reads_targets_and_applies_weights(request, browser, tmp_path, nam
     else:
         model = request.getfixturevalue(name)
     glb = write_model_gltf(tmp_path / f"{name}.glb", model)
+    assert_valid(glb)
     page, result, errors = load_in_three(browser, tmp_path, glb)
     k = model.n_modes
     assert result["gl2"] and result["counts"] == [k] and result["attrs"] == [k]
@@ -132,6 +133,7 @@ def test_three_plays_a_scene_at_its_keyframes(browser, tmp_path):
                               joint=[{"bodies": [0], "point": [-0.1, -0.1, 1.1]}, {"bodies": [0, 1], "point": [0.1, 0, 1]}])
     rec = scene.run()
     glb = write_scene_gltf(tmp_path / "scene.glb", scene, rec)
+    assert_valid(glb)
     page, result, errors = load_in_three(browser, tmp_path, glb)
     assert result["animations"] == 1 and result["counts"] == [6, 6, 5, 0]
     # played once and held at its end (a looping clip wraps its last keyframe to the first)

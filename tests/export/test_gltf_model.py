@@ -7,7 +7,7 @@ import pytest
 
 from modaldef.cli.main import main
 from modaldef.errors import OptionError
-from modaldef.export.gltf import Z_UP_TO_Y_UP, write_model_gltf
+from modaldef.export.gltf import Z_UP_TO_Y_UP, model_gltf, write_model_gltf
 
 from .conftest import assert_valid
 from .gltf_read import Gltf, quat_matrix
@@ -109,6 +109,7 @@ def test_cli_export(tmp_path, beam, capsys):
     out = tmp_path / "beam.glb"
     assert main(["export", str(model), "-o", str(out), "--modes", "5"]) == 0
     check_model_file(out, beam, 5)
+    assert_valid(out)
     before = out.read_bytes()
     for argv, msg in [(["-o", str(tmp_path / "beam.obj")], "must end in .glb, .gltf, .html, .U or .npz"),
                       (["-o", str(out), "--modes", "99"], "--modes must be an integer from 1 to 12"),
@@ -123,3 +124,24 @@ def test_cli_export(tmp_path, beam, capsys):
     assert main(["export", str(bad), "-o", str(tmp_path / "bad.glb")]) == 2
     assert "is not a modaldef model file" in capsys.readouterr().err
     assert not (tmp_path / "bad.glb").exists()
+
+
+def test_cli_player_page_is_self_contained(tmp_path, beam):
+    """The .html holds the model's .glb (the same bytes as the .glb export) and three.js inline, and
+    loads nothing: no external script, stylesheet or URL to fetch."""
+    import base64
+    import re
+
+    from .conftest import js_tools
+
+    js_tools()
+    model = beam.save(tmp_path / "beam.npz")
+    out = tmp_path / "beam.html"
+    assert main(["export", str(model), "-o", str(out), "--modes", "6"]) == 0
+    text = out.read_text(encoding="utf-8")
+    glb = base64.b64decode(re.search(r'MODALDEF_GLB = "([A-Za-z0-9+/=]+)"', text).group(1))
+    assert glb == model_gltf(beam, 6).glb()
+    (tmp_path / "embedded.glb").write_bytes(glb)
+    assert_valid(tmp_path / "embedded.glb")
+    assert not re.search(r"<(script|link|img)[^>]+(src|href)=", text)
+    assert "SPDX-License-Identifier: MIT" in text and "Three.js Authors" in text   # three.js's notice kept

@@ -82,3 +82,51 @@ def test_bad_extension_leaves_nothing(tmp_path, capsys):
     assert main(["simulate", str(scene), "-o", str(tmp_path / "out.fbx"), "--no-progress"]) == 2
     assert "must end in .npz, .mp4, .glb, .gltf, .usd, .usda or .usdc" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == [scene]
+
+
+RIGID = """
+dt = 0.002
+duration = 0.2
+fps = 30
+gravity = [0, 0, -9.81]
+
+[[ground]]
+point = [0, 0, 0]
+
+[[body]]
+shape = "box:0.2,0.2,0.2:2,2,2"
+modes = 0
+position = [0, 0, 0.3]
+angular_velocity = [1, 2, 0]
+
+[[body]]
+shape = "box:0.2,0.2,0.2:2,2,2"
+modes = 3
+position = [0.5, 0, 0.3]
+"""
+
+
+def test_rigid_body_has_no_targets_and_no_weights(tmp_path):
+    """A body with modes = 0 is a rigid mesh (no targets, frame channels only); its model shared
+    with a body with 3 modes still gives two meshes (the targets differ)."""
+    scene = tmp_path / "rigid.toml"
+    scene.write_text(RIGID)
+    for ext in ("npz", "glb"):
+        assert main(["simulate", str(scene), "-o", str(tmp_path / f"out.{ext}"), "--no-progress"]) == 0
+    with np.load(tmp_path / "out.npz", allow_pickle=False) as f:
+        rec = {k: f[k] for k in f.files}
+    g = Gltf(tmp_path / "out.glb")
+    anim = g.doc["animations"][0]
+    root = g.doc["nodes"][g.doc["scenes"][0]["nodes"][0]]
+    rigid, soft = (g.doc["nodes"][c] for c in root["children"][:2])
+    assert rigid["mesh"] != soft["mesh"] and "weights" not in rigid and len(soft["weights"]) == 3
+    assert "targets" not in g.doc["meshes"][rigid["mesh"]]["primitives"][0]
+    assert sampler_output(g, anim, root["children"][0], "weights") is None
+    P, _, _ = g.mesh_arrays(rigid["mesh"])
+    _, T = sampler_output(g, anim, root["children"][0], "translation")
+    _, Q = sampler_output(g, anim, root["children"][0], "rotation")
+    for i in range(len(rec["time"])):
+        V = P.astype(float) @ quat_matrix(Q[i]).T + T[i]
+        assert np.abs(V - rec["vertices_0"][i]).max() <= 8 * 2.0 ** -24 * np.abs(rec["vertices_0"][i]).max()
+    assert np.abs(rec["vertices_0"][-1] - rec["vertices_0"][0]).max() > 0.01
+    assert_valid(tmp_path / "out.glb")

@@ -118,9 +118,10 @@ class GltfBuilder:
         return len(self.doc["materials"]) - 1
 
     def mesh(self, positions: np.ndarray, faces: np.ndarray, material: int, targets=(), sparse: str = "auto",
-             name: str = "", extras: dict | None = None) -> tuple[int, int]:
-        """A triangle mesh: positions (n, 3), faces (m, 3) int, targets (k, n, 3) displacements.
-        Returns (mesh index, number of targets stored sparse)."""
+             name: str = "", extras: dict | None = None, weights: bool = True) -> tuple[int, int]:
+        """A triangle mesh: positions (n, 3), faces (m, 3) int, targets (k, n, 3) displacements;
+        weights: store default (zero) weights on the mesh (leave them out where every node that uses
+        it has its own).  Returns (mesh index, number of targets stored sparse)."""
         P = np.asarray(positions, dtype=np.float32)
         F = np.asarray(faces, dtype=np.int64)
         attrs = {"POSITION": self.accessor(P, "VEC3", ARRAY_BUFFER, minmax=True),
@@ -138,7 +139,7 @@ class GltfBuilder:
                 prim["targets"].append({"POSITION": acc})
                 n_sparse += was_sparse
         mesh = {"name": name, "primitives": [prim]}
-        if len(targets):
+        if len(targets) and weights:
             mesh["weights"] = [0.0] * len(targets)
         if extras:
             mesh["extras"] = extras
@@ -320,7 +321,8 @@ def scene_gltf(scene, rec: dict, sparse: str = "auto") -> GltfBuilder:
             extras = {"targetNames": target_names(k), "modaldef": modal_extras(body.model, k, damping=None)}
             extras["modaldef"]["gamma"] = [float(v) for v in body.gamma]
             meshes[key], _ = g.mesh(body.render_rest, body.faces, g.material(color, body.name or f"body {b}"),
-                                    targets, sparse, name=body.name or f"body {b}", extras=extras)
+                                    targets, sparse, name=body.name or f"body {b}", extras=extras,
+                                    weights=False)   # each body's node has its own
         pos = np.asarray(rec["body_positions"][:, b], float)
         quat = _xyzw(rec["body_orientations"][:, b])
         z = np.asarray(rec[f"modal_coordinates_{b}"], float).reshape(len(times), k)
