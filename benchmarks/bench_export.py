@@ -120,7 +120,10 @@ def tables(model_info, mrows, srows, sinfo, sparse_note) -> str:
     for name, t, size in srows:
         out.append(f"| {name} | {t * 1000:.0f} ms | {size / 2**10:.0f} KiB |")
     head = "; ".join(model_info)
-    return (f"{head}.  {sparse_note}\n\n" + "\n".join(out) + "\n\n"
+    why = ("A sparse target costs 14 bytes per moving vertex (a uint16 index and 3 floats; 16 with uint32 "
+           "indices) against 12 per vertex dense, so the default stores a target sparse only where about a "
+           "seventh or more of the surface stands still.")
+    return (f"Models: {head}.  {sparse_note}  {why}\n\n" + "\n".join(out) + "\n\n"
             f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}; "
             "medians of 3 runs (the scene: of 3 writes of one run).\n")
 

@@ -99,14 +99,16 @@ def load_in_three(browser, tmp_path, glb: Path):
 YUP = np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]])   # modaldef Z-up -> glTF Y-up
 
 
-@pytest.mark.parametrize("name", ["beam", "box", "forty"])
+@pytest.mark.parametrize("name", ["beam", "box", "forty", "half_clamped"])
 def test_three_reads_targets_and_applies_weights(request, browser, tmp_path, name):
+    """half_clamped: every target is a sparse accessor; forty: 40 targets."""
     if name == "forty":   # 40 targets: beyond the 8 of vertex-attribute morphing, WebGL2 textures
         model = modaldef.precompute("beam:1,0.1,0.1:12", fix_box=[(-1, -1, -1, 1e-6, 1, 1)], modes=40, young=2e5)
     else:
         model = request.getfixturevalue(name)
     glb = write_model_gltf(tmp_path / f"{name}.glb", model)
     assert_valid(glb)
+    assert (name == "half_clamped") == (b'"sparse"' in glb.read_bytes())
     page, result, errors = load_in_three(browser, tmp_path, glb)
     k = model.n_modes
     assert result["gl2"] and result["counts"] == [k] and result["attrs"] == [k]

@@ -50,6 +50,8 @@ def run(args) -> int:
     t0 = time.perf_counter()
     model = load(args.model)
     sparse = {"auto": "auto", "sparse": "always", "dense": "never"}[args.targets]
+    if args.targets != "auto" and ext not in (".glb", ".gltf", ".html"):
+        raise OptionError("--targets applies to glTF output (.glb, .gltf, .html) only")
     if ext in (".glb", ".gltf"):
         from ..export.gltf import write_model_gltf
 
@@ -57,7 +59,7 @@ def run(args) -> int:
     elif ext == ".html":
         from ..export.player import write_player
 
-        write_player(out, model, args.modes)
+        write_player(out, model, args.modes, sparse=sparse)
     elif ext == ".u":
         from ..export.vega import write_vega_modes
 

@@ -346,7 +346,8 @@ def scene_gltf(scene, rec: dict, sparse: str = "auto") -> GltfBuilder:
     children += _grounds(g, rec)
     root = g.root(children)
     g.doc["nodes"][root]["extras"] = {"modaldef": {"frames": int(len(times)), "bodies": body_extras,
-                                                   "fps": float(spec.get("fps", 0.0)) if spec else None,
+                                                   "fps": float(1.0 / np.median(np.diff(rec["time"])))
+                                                   if len(times) > 1 else None,
                                                    "dt": float(scene.dt), "units": "m", "up_axis": "Z"}}
     if channels:
         g.doc["animations"] = [{"name": "simulation", "samplers": samplers, "channels": channels}]

@@ -47,22 +47,22 @@ def _inline(js: str) -> str:
     return js.replace("</script", "<\\/script")
 
 
-def player_html(model, n_modes: int | None = None, title: str = "modaldef player") -> str:
+def player_html(model, n_modes: int | None = None, title: str = "modaldef player", sparse: str = "auto") -> str:
     """The page's text (see the module docstring)."""
     if model.n_modes == 0:
         raise OptionError("the model has no elastic modes: the player has nothing to play")
     if not BUNDLE.is_file():
         raise ModaldefError(f"the web player needs three.js bundled at build time ({BUNDLE.name} is missing): "
                             "run `make js` (or `sh tools/js/setup.sh`: Node.js and npm) in the source tree")
-    glb = base64.b64encode(model_gltf(model, n_modes).glb()).decode()
+    glb = base64.b64encode(model_gltf(model, n_modes, sparse).glb()).decode()
     return _PAGE.format(title=html.escape(title), three=_inline(BUNDLE.read_text(encoding="utf-8")), glb=glb,
                         player=_inline((WEB / "player.js").read_text(encoding="utf-8")))
 
 
-def write_player(path, model, n_modes: int | None = None, title: str | None = None) -> Path:
+def write_player(path, model, n_modes: int | None = None, title: str | None = None, sparse: str = "auto") -> Path:
     """Write the standalone player page atomically; returns the path."""
     path = Path(path)
-    text = player_html(model, n_modes, title or f"modaldef player: {path.stem}")
+    text = player_html(model, n_modes, title or f"modaldef player: {path.stem}", sparse)
     return atomic_write_bytes(path, text.encode("utf-8"))
 
 
