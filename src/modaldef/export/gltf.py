@@ -314,12 +314,14 @@ def scene_gltf(scene, rec: dict, sparse: str = "auto") -> GltfBuilder:
     body_extras = []
     for b, body in enumerate(bodies):
         k = body.n_modes
-        key = (id(body.model), k, tuple(body.com))
+        bspec = spec["body"][b] if spec.get("body") else {}
+        damping = bspec.get("damping") or body.model.damping      # the scene's override, else the model's
+        key = (id(body.model), k, tuple(body.com), tuple(float(v) for v in damping))
         if key not in meshes:
-            color = (spec.get("body", [{}] * len(bodies))[b].get("color") if spec else None) or PALETTE[b % len(PALETTE)]
+            color = bspec.get("color") or PALETTE[b % len(PALETTE)]
             targets = np.ascontiguousarray(np.moveaxis(body.render_basis, 2, 0), dtype=np.float32) if k else ()
-            extras = {"targetNames": target_names(k), "modaldef": modal_extras(body.model, k, damping=None)}
-            extras["modaldef"]["gamma"] = [float(v) for v in body.gamma]
+            extras = {"targetNames": target_names(k), "modaldef": modal_extras(body.model, k, damping=damping)}
+            extras["modaldef"]["gamma"] = [float(v) for v in body.gamma]   # what the scene ran
             meshes[key], _ = g.mesh(body.render_rest, body.faces, g.material(color, body.name or f"body {b}"),
                                     targets, sparse, name=body.name or f"body {b}", extras=extras,
                                     weights=False)   # each body's node has its own
