@@ -37,13 +37,29 @@ def js_tools() -> str:
     return node
 
 
+REPORTS = ROOT / "tests" / "artifacts" / "export" / "validator-reports.jsonl"
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _fresh_reports():
+    """Every validator report of this session goes to REPORTS (one JSON line per file)."""
+    REPORTS.parent.mkdir(parents=True, exist_ok=True)
+    REPORTS.write_text("")
+
+
 def validate(*paths) -> list[dict]:
     """Khronos glTF-Validator reports (one dict per file: errors, warnings, infos, hints, messages)."""
     node = js_tools()
     res = subprocess.run([node, str(ROOT / "tools" / "js" / "validate.js"), *map(str, paths)],
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
-    return [json.loads(line) for line in res.stdout.splitlines() if line.strip()]
+    reports = [json.loads(line) for line in res.stdout.splitlines() if line.strip()]
+    assert len(reports) == len(paths)
+    with REPORTS.open("a") as fh:
+        for rep in reports:
+            fh.write(json.dumps({k: rep[k] for k in ("errors", "warnings", "infos", "hints", "messages")}
+                                | {"file": Path(rep["file"]).name}) + "\n")
+    return reports
 
 
 def assert_valid(*paths) -> None:

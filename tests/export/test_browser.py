@@ -262,3 +262,35 @@ def test_mouse_drag_moves_the_vertex_the_drag_way(browser, tmp_path, beam):
     page.wait_for_timeout(300)
     assert page.evaluate("window.modaldefPlayer.sim.drag") is None     # released with the button
     assert errors == []
+
+
+def test_click_pokes_into_the_surface(browser, tmp_path, beam):
+    """A click (press and release in place) is an impulse at the clicked vertex along the view
+    direction, sized to give that vertex a velocity of one body size per second into the surface."""
+    page, errors = open_page(browser, write_player(tmp_path / "beam.html", beam).as_uri())
+    page.wait_for_function("window.modaldefPlayer && window.modaldefPlayer.ready", timeout=60_000)
+    page.evaluate("window.modaldefPlayer.clock.paused = true")     # the impulse waits for the next step
+    V = beam.render_vertices
+    tip = int(np.flatnonzero((V[:, 0] > V[:, 0].max() - 1e-9) & (V[:, 1] < V[:, 1].min() + 1e-9)
+                             & (V[:, 2] > V[:, 2].max() - 1e-9))[0])
+    v_screen = np.array(page.evaluate(f"window.modaldefPlayer.vertexScreen({tip})"))
+    page.mouse.click(*(v_screen + [-4, 3]))
+    got = page.evaluate("""(() => { const p = window.modaldefPlayer, s = p.sim;
+        const d = p.camera.getWorldDirection(new THREE.Vector3())
+                   .transformDirection(new THREE.Matrix4().copy(p.mesh.matrixWorld).invert());
+        return { once: s.once, j: Array.from(s.jOnce), d: d.toArray() }; })()""")
+    assert got["once"]
+    B = beam.render_basis(np.float64)                       # (3 nv, k)
+    j, d = np.array(got["j"]), np.array(got["d"])
+    # which vertex took it: the one whose modal rows give j = rows^T J for some world impulse J
+    fits = [np.linalg.lstsq(B[3 * v:3 * v + 3].T, j, rcond=None) for v in range(beam.n_render_vertices)]
+    resid = [np.linalg.norm(B[3 * v:3 * v + 3].T @ f[0] - j) for v, f in enumerate(fits)]
+    hit = int(np.argmin(resid))
+    J = fits[hit][0]
+    assert resid[hit] <= 1e-6 * np.linalg.norm(j)
+    np.testing.assert_allclose(J / np.linalg.norm(J), d, atol=1e-6)      # along the view direction
+    size = np.linalg.norm(V.max(axis=0) - V.min(axis=0))                 # 2 x the player's radius
+    np.testing.assert_allclose((B[3 * hit:3 * hit + 3] @ j) @ d, size, rtol=1e-5)  # 1 size/s into it
+    assert np.linalg.norm(V[hit] - V[tip]) < 0.1 * size                  # at the clicked place
+    assert page.evaluate("window.modaldefPlayer.sim.drag") is None
+    assert errors == []
