@@ -232,6 +232,47 @@
     }
   }
 
+  // Vertex normals of the deformed surface (the morph targets move positions only, on the GPU):
+  // the positions on the CPU, then area-weighted face normals, whenever the weights changed.
+  class Shading {
+    constructor(geom, targets) {
+      this.geom = geom;
+      this.rest = geom.attributes.position.array;
+      this.targets = targets.map((t) => t.array);
+      this.index = geom.index.array;
+      this.pos = new Float32Array(this.rest.length);
+      this.last = new Float64Array(targets.length).fill(NaN);
+    }
+
+    update(z) {
+      let moved = false;
+      for (let k = 0; k < z.length; k++) if (z[k] !== this.last[k]) { moved = true; break; }
+      if (!moved) return;
+      this.last.set(z);
+      const { pos, rest, targets, index } = this;
+      pos.set(rest);
+      for (let k = 0; k < targets.length; k++) {
+        const zk = z[k], t = targets[k];
+        if (zk === 0) continue;
+        for (let i = 0; i < pos.length; i++) pos[i] += zk * t[i];
+      }
+      const nrm = this.geom.attributes.normal.array;
+      nrm.fill(0);
+      for (let f = 0; f < index.length; f += 3) {
+        const a = 3 * index[f], b = 3 * index[f + 1], c = 3 * index[f + 2];
+        const ux = pos[b] - pos[a], uy = pos[b + 1] - pos[a + 1], uz = pos[b + 2] - pos[a + 2];
+        const vx = pos[c] - pos[a], vy = pos[c + 1] - pos[a + 1], vz = pos[c + 2] - pos[a + 2];
+        const nx = uy * vz - uz * vy, ny = uz * vx - ux * vz, nz = ux * vy - uy * vx;
+        for (const i of [a, b, c]) { nrm[i] += nx; nrm[i + 1] += ny; nrm[i + 2] += nz; }
+      }
+      for (let i = 0; i < nrm.length; i += 3) {
+        const l = Math.hypot(nrm[i], nrm[i + 1], nrm[i + 2]);
+        if (l > 0) { nrm[i] /= l; nrm[i + 1] /= l; nrm[i + 2] /= l; } else { nrm[i + 2] = 1; }
+      }
+      this.geom.attributes.normal.needsUpdate = true;
+    }
+  }
+
   function base64Bytes(text) {
     const bin = atob(text);
     const out = new Uint8Array(bin.length);
@@ -358,6 +399,7 @@
       renderer.setSize(innerWidth, innerHeight);
     });
 
+    const shade = new Shading(geom, targets);
     const clock = { last: performance.now(), debt: 0.0, paused: false };
     function frame(now) {
       requestAnimationFrame(frame);
@@ -372,6 +414,7 @@
         clock.debt = 0;
       }
       for (let k = 0; k < sim.n; k++) mesh.morphTargetInfluences[k] = sim.osc.z[k];
+      shade.update(sim.osc.z);
       renderer.render(scene, camera);
     }
     requestAnimationFrame(frame);
