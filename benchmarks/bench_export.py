@@ -73,6 +73,43 @@ def model_rows(label: str, model, folder: Path, repeats: int) -> list[tuple]:
     return rows
 
 
+def player_in_browser(path: Path, seconds: float = 6.0) -> dict:
+    """Load the player page in headless Chromium (software WebGL), keep a drag going on the body's
+    highest vertex, and count frames: {load_s, fps, steps_per_s}."""
+    import shutil
+
+    from playwright import sync_api
+
+    chromium = os.environ.get("MODALDEF_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
+    pw = sync_api.sync_playwright().start()
+    browser = pw.chromium.launch(executable_path=chromium, headless=True,
+                                 args=["--no-sandbox", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"])
+    try:
+        page = browser.new_page(viewport={"width": 900, "height": 560})
+        t0 = time.perf_counter()
+        page.goto(path.as_uri(), timeout=120_000)
+        page.wait_for_function("window.modaldefPlayer && window.modaldefPlayer.ready", timeout=120_000,
+                               polling=50)
+        load = time.perf_counter() - t0
+        # a drag held in code (the mouse path is the tests'), swinging the target in a circle
+        page.evaluate("""(() => { const p = window.modaldefPlayer, s = p.sim, r = s.rest;
+            let top = 0; for (let v = 0; v < r.length / 3; v++) if (r[3 * v + 2] > r[3 * top + 2]) top = v;
+            const p0 = s.vertexPosition(top); s.startDrag(top, p0);
+            const t0 = performance.now();
+            setInterval(() => { const a = (performance.now() - t0) / 500;
+              s.moveDrag([p0[0] + 0.01 * Math.cos(a), p0[1] + 0.01 * Math.sin(a), p0[2]]); }, 50); })()""")
+        page.wait_for_timeout(1000)
+        f0, z0 = page.evaluate("[window.modaldefPlayer.frames, performance.now()]")
+        page.wait_for_timeout(1000 * seconds)
+        f1, z1 = page.evaluate("[window.modaldefPlayer.frames, performance.now()]")
+        dt = page.evaluate("window.modaldefPlayer.sim.dt")
+        fps = (f1 - f0) / ((z1 - z0) / 1000)
+        return {"load_s": load, "fps": fps, "dt": dt}
+    finally:
+        browser.close()
+        pw.stop()
+
+
 def sparse_counts(path: Path) -> tuple[int, int]:
     """(sparse targets, all targets) in a .glb."""
     sys.path.insert(0, str(HERE.parent))
@@ -161,11 +198,22 @@ def main(argv=None) -> int:
             notes.append(f"{label.split(',')[0]}: {still:,} of {model.n_render_vertices:,} vertices never move, "
                          f"{s} of {n} targets stored sparse by default")
         srows, sinfo = scene_rows(duration, folder)
+        from modaldef.export.player import write_player
+
+        prow = []
+        for label, model in ((f"plate, {plate.n_render_vertices:,} vertices, {plate.n_modes} modes", plate),):
+            write_player(folder / "bench.html", model)
+            prow.append((label, (folder / "bench.html").stat().st_size, player_in_browser(folder / "bench.html")))
     info = [f"plate `box:1,0.25,0.01:266,66,2` clamped at x = 0 ({plate.n_render_vertices:,} render vertices, "
             f"{plate.n_modes} modes)" if not args.quick else "quick run",
             f"sphere embedded in an 8-cell lattice, base clamped ({sphere.n_render_vertices:,} vertices, "
             f"{sphere.n_modes} modes)", "the same sphere clamped on its lower half (z < 0)"]
     text = tables(info, mrows, srows, sinfo, "; ".join(notes) + ".")
+    text += ("\nThe web player in headless Chromium (software WebGL, SwiftShader, on the same cores), a drag held "
+             "on the body's top vertex:\n\n| model | page | load until ready | frames/s while dragged |\n"
+             "|---|---:|---:|---:|\n")
+    for label, size, r in prow:
+        text += f"| {label} | {size / 2**20:.1f} MiB | {r['load_s']:.1f} s | {r['fps']:.1f} |\n"
     print(text)
     if not args.quick:
         replace_section("export", f"## Export (`bench_export.py`)\n\nRegenerate with `{COMMAND}`. {text}")

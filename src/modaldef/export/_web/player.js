@@ -280,7 +280,7 @@
     return out;
   }
 
-  const player = { ready: false, error: null, Oscillators, ModalSim, exactParts };
+  const player = { ready: false, error: null, frames: 0, Oscillators, ModalSim, exactParts };
   window.modaldefPlayer = player;
 
   function start(gltf) {
@@ -416,6 +416,7 @@
       for (let k = 0; k < sim.n; k++) mesh.morphTargetInfluences[k] = sim.osc.z[k];
       shade.update(sim.osc.z);
       renderer.render(scene, camera);
+      player.frames += 1;
     }
     requestAnimationFrame(frame);
 
