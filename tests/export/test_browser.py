@@ -59,6 +59,15 @@ def open_page(browser, url):
     return page, errors
 
 
+def open_player(browser, path):
+    """The player page at path, once it is ready (its own error, if any, fails the test at once)."""
+    page, errors = open_page(browser, path.as_uri())
+    page.wait_for_function("window.modaldefPlayer && (window.modaldefPlayer.ready || window.modaldefPlayer.error)",
+                           timeout=60_000)
+    assert page.evaluate("window.modaldefPlayer.error") is None
+    return page, errors
+
+
 LOADER_PAGE = """<!DOCTYPE html><html><body><script>{three}</script><script>
 const bytes = Uint8Array.from(atob("{glb}"), (c) => c.charCodeAt(0));
 window.result = null;
@@ -156,8 +165,7 @@ def test_three_plays_a_scene_at_its_keyframes(browser, tmp_path):
 
 def test_js_exact_parts_match_python(browser, tmp_path, beam):
     """Every branch of the port: under-damped, critical, over-damped, tiny and long steps."""
-    page, errors = open_page(browser, write_player(tmp_path / "beam.html", beam).as_uri())
-    page.wait_for_function("window.modaldefPlayer && window.modaldefPlayer.ready", timeout=60_000)
+    page, errors = open_player(browser, write_player(tmp_path / "beam.html", beam))
     lam = np.array([0.0, 1e-6, 1.0, 4.0, 100.0, 1e4, 1e8, 25.0, 25.0, 1e4, 0.5])
     gamma = np.array([0.0, 0.0, 0.0, 4.0, 20.0 + 1e-9, 1e3, 1.0, 10.0, 1e3, 199.9, 3.0])
     worst = 0.0
@@ -208,8 +216,7 @@ JS_TRAJECTORY = """([nSteps, pokes, drag]) => {
 @pytest.mark.parametrize("name", ["beam", "box"])
 def test_player_oscillators_follow_python(request, browser, tmp_path, name):
     model = request.getfixturevalue(name)
-    page, errors = open_page(browser, write_player(tmp_path / f"{name}.html", model).as_uri())
-    page.wait_for_function("window.modaldefPlayer && window.modaldefPlayer.ready", timeout=60_000)
+    page, errors = open_player(browser, write_player(tmp_path / f"{name}.html", model))
     dt = page.evaluate("window.modaldefPlayer.sim.dt")
     nv = model.n_render_vertices
     tip = int(np.argmax(model.render_vertices[:, 0]))
@@ -229,8 +236,7 @@ def test_player_oscillators_follow_python(request, browser, tmp_path, name):
 
 
 def test_mouse_drag_moves_the_vertex_the_drag_way(browser, tmp_path, beam):
-    page, errors = open_page(browser, write_player(tmp_path / "beam.html", beam).as_uri())
-    page.wait_for_function("window.modaldefPlayer && window.modaldefPlayer.ready", timeout=60_000)
+    page, errors = open_player(browser, write_player(tmp_path / "beam.html", beam))
     V = beam.render_vertices
     # the free end's top front edge (the camera looks from -y, above): grab just inside its face
     tip = int(np.flatnonzero((V[:, 0] > V[:, 0].max() - 1e-9) & (V[:, 1] < V[:, 1].min() + 1e-9)
@@ -267,8 +273,7 @@ def test_mouse_drag_moves_the_vertex_the_drag_way(browser, tmp_path, beam):
 def test_click_pokes_into_the_surface(browser, tmp_path, beam):
     """A click (press and release in place) is an impulse at the clicked vertex along the view
     direction, sized to give that vertex a velocity of one body size per second into the surface."""
-    page, errors = open_page(browser, write_player(tmp_path / "beam.html", beam).as_uri())
-    page.wait_for_function("window.modaldefPlayer && window.modaldefPlayer.ready", timeout=60_000)
+    page, errors = open_player(browser, write_player(tmp_path / "beam.html", beam))
     page.evaluate("window.modaldefPlayer.clock.paused = true")     # the impulse waits for the next step
     V = beam.render_vertices
     tip = int(np.flatnonzero((V[:, 0] > V[:, 0].max() - 1e-9) & (V[:, 1] < V[:, 1].min() + 1e-9)

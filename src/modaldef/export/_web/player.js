@@ -446,8 +446,10 @@
 
   try {
     const bytes = base64Bytes(window.MODALDEF_GLB);
-    new GLTFLoader().parse(bytes.buffer, "", start, (e) => { player.error = String(e); });
+    const fail = (e) => { player.error = String(e); console.error("modaldef player:", e); };
+    new GLTFLoader().parse(bytes.buffer, "", (gltf) => { try { start(gltf); } catch (e) { fail(e); } }, fail);
   } catch (e) {
     player.error = String(e);
+    console.error("modaldef player:", e);
   }
 })();
