@@ -51,6 +51,11 @@ def test_vega_users_bring_their_own_modes(tmp_path, box):
     (tmp_path / "own.U").write_bytes(matrix_bytes(U))
     (tmp_path / "own.txt").write_text("\n".join(repr(float(v)) for v in lam) + "\n")
     got = read_vega_modes(box, tmp_path / "own.U", tmp_path / "own.txt")
+    # the same modes with their frequencies [Hz] instead
+    (tmp_path / "own.freq").write_text(" ".join(repr(float(v)) for v in np.sqrt(lam) / (2 * np.pi)))
+    by_freq = read_vega_modes(box, tmp_path / "own.U", frequencies_path=tmp_path / "own.freq")
+    np.testing.assert_allclose(by_freq.eigenvalues, more.eigenvalues, rtol=1e-13)
+    assert np.array_equal(by_freq.modes, more.modes)
     assert got.n_modes == 14 and box.n_modes == 8
     assert np.array_equal(got.eigenvalues, more.eigenvalues)
     assert np.array_equal(got.modes, more.modes)

@@ -31,7 +31,10 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--vega-modes", metavar="FILE.U", default=None,
                    help="read Vega modes (binary .U) into the model; -o must be .npz")
     p.add_argument("--vega-eigenvalues", metavar="FILE", default=None,
-                   help="Vega eigenvalues for --vega-modes (default: the .U's name with .eig)")
+                   help="eigenvalues [(rad/s)^2] for --vega-modes, a Vega matrix file or text (default: the "
+                        ".U's name with .eig)")
+    p.add_argument("--vega-frequencies", metavar="FILE", default=None,
+                   help="instead of eigenvalues: the modes' natural frequencies [Hz], a Vega matrix file or text")
     return p
 
 
@@ -45,8 +48,8 @@ def run(args) -> int:
     if (ext == ".npz") != (args.vega_modes is not None):
         raise OptionError("-o OUT.npz goes with --vega-modes FILE.U (a model with Vega's modes), and "
                           "--vega-modes needs -o OUT.npz")
-    if args.vega_eigenvalues is not None and args.vega_modes is None:
-        raise OptionError("--vega-eigenvalues needs --vega-modes")
+    if (args.vega_eigenvalues is not None or args.vega_frequencies is not None) and args.vega_modes is None:
+        raise OptionError("--vega-eigenvalues and --vega-frequencies need --vega-modes")
     t0 = time.perf_counter()
     model = load(args.model)
     sparse = {"auto": "auto", "sparse": "always", "dense": "never"}[args.targets]
@@ -69,7 +72,7 @@ def run(args) -> int:
 
         if args.modes is not None:
             raise OptionError("--modes does not apply to --vega-modes (every mode in the file is read)")
-        new = read_vega_modes(model, args.vega_modes, args.vega_eigenvalues)
+        new = read_vega_modes(model, args.vega_modes, args.vega_eigenvalues, args.vega_frequencies)
         new.save(out)
     size = out.stat().st_size
     print(f"{args.model}: wrote {out} ({size / 1e6:.2f} MB, {time.perf_counter() - t0:.2f} s)", file=sys.stderr)

@@ -94,18 +94,29 @@ def write_vega_modes(path, model, n_modes: int | None = None) -> Path:
     return atomic_write_bytes(path, matrix_bytes(np.asarray(model.modes[:, :k])))
 
 
-def read_vega_modes(model, modes_path, eigenvalues_path=None):
+def read_vega_modes(model, modes_path, eigenvalues_path=None, frequencies_path=None):
     """A copy of `model` with its elastic modes and eigenvalues read from Vega files.
 
     The modes must belong to this model's mesh (3 n_nodes rows, the .veg vertex order), be
     mass-normalized with its mass matrix (Vega's consistent mass: precompute with
     ``mass='consistent'``), and vanish at its fixed nodes.  Columns are sorted by eigenvalue;
-    rigid modes (eigenvalue ~ 0) are dropped; residuals are recomputed with the model's K and M."""
+    rigid modes (eigenvalue ~ 0) are dropped; residuals are recomputed with the model's K and M.
+    frequencies_path instead of eigenvalues_path: the natural frequencies f [Hz] (eigenvalues
+    (2 pi f)^2), in either file layout."""
     from ..eigen.solve import residuals
 
+    if eigenvalues_path is not None and frequencies_path is not None:
+        raise OptionError("give the eigenvalues or the frequencies of the Vega modes, not both")
     U = read_matrix(modes_path, "Vega modal matrix")
-    eig_path = eigenvalue_path(modes_path) if eigenvalues_path is None else Path(eigenvalues_path)
-    lam = read_eigenvalues(eig_path)
+    if frequencies_path is not None:
+        eig_path = Path(frequencies_path)
+        freq = read_eigenvalues(eig_path)
+        if freq.size and freq.min() < 0:
+            raise ModelFileError(f"'{eig_path}' has a negative frequency {float(freq.min()):.6g} Hz")
+        lam = (2.0 * np.pi * freq) ** 2
+    else:
+        eig_path = eigenvalue_path(modes_path) if eigenvalues_path is None else Path(eigenvalues_path)
+        lam = read_eigenvalues(eig_path)
     n = model.n_nodes
     if U.shape[0] != 3 * n:
         raise ModelFileError(f"Vega modal matrix '{modes_path}' has {U.shape[0]} rows; this model's mesh has {n} "
