@@ -299,3 +299,63 @@ def test_click_pokes_into_the_surface(browser, tmp_path, beam):
     assert np.linalg.norm(V[hit] - V[tip]) < 0.1 * size                  # at the clicked place
     assert page.evaluate("window.modaldefPlayer.sim.drag") is None
     assert errors == []
+
+
+SILHOUETTE = """([weights, w, h, box]) => {
+  // draw mesh 0 in flat white on black, orthographic, looking down glTF's -z; return the mask rows
+  const m = window.meshes[0];
+  m.morphTargetInfluences.splice(0, weights.length, ...weights);
+  const scene = new THREE.Scene();
+  const mesh = new THREE.Mesh(m.geometry, new THREE.MeshBasicMaterial({ color: 0xffffff, side: THREE.DoubleSide }));
+  mesh.morphTargetInfluences = m.morphTargetInfluences.slice();
+  window.gltf.scene.updateMatrixWorld(true);
+  mesh.matrixAutoUpdate = false;
+  mesh.matrix.copy(m.matrixWorld);
+  scene.add(mesh);
+  const cam = new THREE.OrthographicCamera(box[0], box[1], box[3], box[2], 0.1, 10);
+  cam.position.set(0, 0, 5);
+  const renderer = new THREE.WebGLRenderer();
+  const target = new THREE.WebGLRenderTarget(w, h);
+  renderer.setRenderTarget(target);
+  renderer.render(scene, cam);
+  const px = new Uint8Array(4 * w * h);
+  renderer.readRenderTargetPixels(target, 0, 0, w, h, px);
+  const rows = [];
+  for (let y = 0; y < h; y++) { let r = ""; for (let x = 0; x < w; x++) r += px[4 * (y * w + x)] > 127 ? "1" : "0"; rows.push(r); }
+  return rows;   // rows[0] is the bottom row
+}"""
+
+
+def test_three_draws_the_morphed_surface(browser, tmp_path, beam):
+    """The GPU path: with a weight on the mode that lifts the beam's free end most, the drawn
+    silhouette's top edge follows the morphed surface column by column (within 2 pixels)."""
+    glb = write_model_gltf(tmp_path / "beam.glb", beam)
+    page, result, errors = load_in_three(browser, tmp_path, glb)
+    V, B = beam.render_vertices, beam.render_basis(np.float64)
+    tip = int(np.argmax(V[:, 0] + V[:, 2]))
+    k = int(np.argmax(np.abs(B[3 * tip + 2])))            # the mode that lifts the tip most
+    w = np.zeros(beam.n_modes)
+    w[k] = 0.25 / B[3 * tip + 2, k]                         # the tip goes 0.25 m up
+    box, (W, H) = (-0.1, 1.1, -0.5, 0.7), (240, 240)        # glTF x and y range in view, pixels
+    rows = page.evaluate(SILHOUETTE, [w.tolist(), W, H, list(box)])
+    mask = np.array([[c == "1" for c in r] for r in rows])   # (H, W), row 0 at the bottom
+    P = (V + (B @ w).reshape(-1, 3)) @ YUP.T                 # morphed vertices, glTF frame
+    edges = P[beam.render_faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)][:, :, :2]   # (3 m, 2 ends, xy)
+    px = (box[1] - box[0]) / W
+    checked = 0
+    for col in range(4, W - 4, 8):
+        x = box[0] + (col + 0.5) * px
+        a, b = edges[:, 0], edges[:, 1]
+        cross = (np.minimum(a[:, 0], b[:, 0]) <= x) & (x <= np.maximum(a[:, 0], b[:, 0])) & (a[:, 0] != b[:, 0])
+        if not cross.any():
+            assert not mask[:, col].any()                    # nothing there, nothing drawn
+            continue
+        t = (x - a[cross, 0]) / (b[cross, 0] - a[cross, 0])
+        top = float(np.max(a[cross, 1] + t * (b[cross, 1] - a[cross, 1])))   # the union's top edge at x
+        drawn = np.flatnonzero(mask[:, col])
+        top_drawn = box[2] + (drawn.max() + 1) * px
+        assert abs(top_drawn - top) <= 2 * px, (x, top_drawn, top)
+        checked += 1
+    assert checked >= 20
+    assert P[:, 1].max() > 0.3                               # the lifted shape, not the rest shape, was checked
+    assert errors == []
