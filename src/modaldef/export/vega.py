@@ -3,8 +3,9 @@ Vega's modes back into a model.
 
 Vega's matrix file (its matrixIO library) is binary, native byte order (little-endian here): int32
 rows m, int32 columns r, then m r float64 in column-major (LAPACK) order.  A modal matrix ``.U``
-has m = 3 n_vertices rows, vertex-major (x0, y0, z0, x1, ...) over the vertices of the ``.veg``
-mesh (modaldef's tet nodes, in order), one column per mode, mass-normalized (U^T M U = I).  The
+has m = 3 n_vertices rows, vertex-major (x0, y0, z0, x1, ...) over the model's tet nodes (for a
+model precomputed from a ``.veg``, its vertices in order, less any that no tet uses), one column per
+mode, mass-normalized (U^T M U = I).  The
 eigenvalues (omega^2 [(rad/s)^2], ascending) go to ``OUT.eig`` beside it in the same matrix format
 (r x 1); reading also accepts a text file of numbers (one per mode).  modaldef writes the elastic
 modes only; reading drops the columns with eigenvalue ~ 0 (Vega's rigid modes of a free body).
