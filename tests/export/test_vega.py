@@ -101,3 +101,25 @@ def test_cli_round_trip_and_errors(tmp_path, beam, capsys):
         err = capsys.readouterr().err
         assert err.startswith("modaldef: error: ") and msg in err
     assert not (tmp_path / "x.npz").exists() and not (tmp_path / "x.glb").exists()
+
+
+def test_rows_follow_the_veg_vertices(tmp_path):
+    """A model precomputed from a .veg keeps its vertices in order, so row 3 i + c of the .U is
+    coordinate c of the .veg's vertex i + 1 (Vega's 1-based numbering)."""
+    from modaldef.mesh.shapes import box
+
+    mesh = box(0.4, 0.2, 0.2, 4, 2, 2)
+    perm = np.random.default_rng(7).permutation(mesh.n_nodes)        # not the shape's own order
+    nodes, tets = mesh.nodes[perm], np.argsort(perm)[mesh.tets]
+    lines = ["*VERTICES", f"{len(nodes)} 3 0 0"]
+    lines += [f"{i + 1} " + " ".join(repr(float(v)) for v in p) for i, p in enumerate(nodes)]
+    lines += ["*ELEMENTS", "TET", f"{len(tets)} 4 0"]
+    lines += [f"{i + 1} " + " ".join(str(v + 1) for v in t) for i, t in enumerate(tets)]
+    lines += ["*MATERIAL rubber", "ENU, 1000, 2e5, 0.4", "*REGION", "allElements, rubber"]
+    (tmp_path / "box.veg").write_text("\n".join(lines) + "\n")
+    model = modaldef.precompute(str(tmp_path / "box.veg"), modes=6)
+    np.testing.assert_array_equal(model.rest_positions, nodes)
+    U = read_vega_modes(model, write_vega_modes(tmp_path / "box.U", model)).modes
+    # a unit modal coordinate moves vertex i by the .U's rows 3i..3i+2, as the model's modes do
+    np.testing.assert_array_equal(U.reshape(len(nodes), 3, -1), model.modes.reshape(len(nodes), 3, -1))
+    assert model.tet_young[0] == 2e5
