@@ -330,6 +330,7 @@ def test_three_draws_the_morphed_surface(browser, tmp_path, beam):
     """The GPU path: with a weight on the mode that lifts the beam's free end most, the drawn
     silhouette's top edge follows the morphed surface column by column (within 2 pixels)."""
     glb = write_model_gltf(tmp_path / "beam.glb", beam)
+    assert_valid(glb)
     page, result, errors = load_in_three(browser, tmp_path, glb)
     V, B = beam.render_vertices, beam.render_basis(np.float64)
     tip = int(np.argmax(V[:, 0] + V[:, 2]))
