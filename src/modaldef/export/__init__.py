@@ -1,4 +1,6 @@
-"""Export: write precompute inputs and results for other tools (CalculiX decks, ...)."""
+"""Export: precompute inputs and results for other tools: CalculiX decks (calculix), scene videos
+and arrays (video), glTF 2.0 models and animated scenes (gltf), the standalone web player
+(player), USD point caches (usd) and Vega FEM modal matrices (vega)."""
 from __future__ import annotations
 
 from .calculix import CalculixError, calculix_eigenvalues, read_eigenvalues, run_ccx, write_inp
