@@ -99,6 +99,12 @@ class ModalModel:
         return int(self.render_vertices.shape[0])
 
     @property
+    def up(self) -> np.ndarray:
+        """(3,) unit vector of the model's up axis (precompute's `up`; files without one: +z)."""
+        axis = self.meta.get("up", "z") if isinstance(self.meta, dict) else "z"
+        return np.eye(3)["xyz".index(axis)] if axis in ("x", "y", "z") else np.array([0.0, 0.0, 1.0])
+
+    @property
     def is_free(self) -> bool:
         """True when no node is fixed (the body has rigid modes)."""
         return len(self.fixed_nodes) == 0

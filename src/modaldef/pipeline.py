@@ -134,6 +134,23 @@ def _carry_tet_data(src: TetMesh, lat: TetMesh) -> TetMesh:
     return dataclasses.replace(lat, tet_regions=regions, tet_materials=mats)
 
 
+UP_AXES = ("x", "y", "z")
+
+
+def check_up(up) -> str:
+    """The up axis 'x' | 'y' | 'z' (OptionError otherwise)."""
+    if not isinstance(up, str) or up.lower() not in UP_AXES:
+        raise OptionError(f"up must be one of x, y, z (the axis that points up in the input), got {up!r}")
+    return up.lower()
+
+
+def detect_up(source) -> str:
+    """The up axis of an input: 'y' for glTF files (Y-up by the glTF specification), 'z' otherwise."""
+    if isinstance(source, (str, os.PathLike)) and Path(source).suffix.lower() in (".gltf", ".glb"):
+        return "y"
+    return "z"
+
+
 def precompute(source, *, young: float = DEFAULTS["young"], poisson: float = DEFAULTS["poisson"],
                density: float = DEFAULTS["density"], materials: str | os.PathLike | dict | None = None,
                fix_box=(), fix_nodes: str | os.PathLike | np.ndarray | None = None,
@@ -142,7 +159,7 @@ def precompute(source, *, young: float = DEFAULTS["young"], poisson: float = DEF
                min_resolution: float | None = DEFAULTS["min_resolution"],
                max_force: float | None = DEFAULTS["max_force"], fps: float | None = None,
                damping: tuple[float, float] = DEFAULTS["damping"], output: str | os.PathLike | None = None,
-               progress: bool = False) -> ModalModel:
+               progress: bool = False, up: str | None = None) -> ModalModel:
     """Build a modal model from a mesh.
 
     source: a mesh file (tet: .msh .mesh .vtk .vtu .node/.ele .veg .npz; surface: .obj .ply .stl
@@ -158,6 +175,10 @@ def precompute(source, *, young: float = DEFAULTS["young"], poisson: float = DEF
     min_resolution [m] / max_force [N] / fps: culling (paper 3.2); None disables a criterion.
     damping: Rayleigh (alpha_K, alpha_M) stored as the model's default.
     output: write the model there (atomically).  progress: show per-stage progress on stderr.
+    up: 'x' | 'y' | 'z', the input's up axis (stored with the model: the viewer's camera and
+      gravity, mode pictures); None detects it: 'y' for glTF (Y-up by specification), else 'z'
+      (OBJ, PLY, STL and OFF carry no up axis; most CAD and FEM files are Z-up, scans often Y-up:
+      say --up y for those).
     """
     opts = dict(young=float(young), poisson=float(poisson), density=float(density), modes=modes, mass=mass,
                 damping=tuple(float(v) for v in damping), min_resolution=min_resolution, max_force=max_force,
@@ -165,6 +186,7 @@ def precompute(source, *, young: float = DEFAULTS["young"], poisson: float = DEF
     if isinstance(modes, float) and modes.is_integer():
         opts["modes"] = int(modes)
     _check_options(opts)
+    up = detect_up(source) if up is None else check_up(up)
     spec = materials if isinstance(materials, dict) else (read_materials_toml(materials) if materials else None)
     fix_boxes = [tuple(float(v) for v in b) for b in (fix_box or ())]
     prog = Progress(progress, 10)
@@ -296,7 +318,7 @@ def precompute(source, *, young: float = DEFAULTS["young"], poisson: float = DEF
             render_faces=np.ascontiguousarray(render_faces, np.int64), render_tet=render_tet,
             render_bary=render_bary, mass_rule=opts["mass"],
             meta={"culling": {"computed": int(len(res.eigenvalues)), "kept": int(len(keep)), "culled": record},
-                  "options": options, "provenance": provenance, "timings_s": prog.times},
+                  "options": options, "provenance": provenance, "timings_s": prog.times, "up": up},
         )
         if output is not None:
             model.save(output)

@@ -103,3 +103,37 @@ def test_first_frames_show_every_body_in_its_colour(browser, path):
     finally:
         page.close()
         viewer.stop()
+
+
+def test_a_y_up_mesh_shows_upright(browser, tmp_path):
+    """A glTF file is Y-up by specification: a tall post along +y, clamped at its foot, is drawn
+    standing (its top above its foot on the screen), and its gravity pulls along -y."""
+    import trimesh
+
+    import modaldef
+    from modaldef.viewer.controller import ViewerController
+    from modaldef.viewer.server import Viewer
+
+    post = trimesh.creation.box(extents=[0.1, 0.6, 0.1])
+    post.apply_translation([0, 0.3, 0])
+    path = tmp_path / "post.glb"
+    post.export(path)
+    model = modaldef.precompute(str(path), embed=True, lattice=6, modes=6, fix_box=[(-1, -1, -1, 1, 0.02, 1)])
+    assert model.meta["up"] == "y"
+    np.testing.assert_array_equal(model.up, [0, 1, 0])
+    c = ViewerController.from_model(model)
+    np.testing.assert_allclose(c._gravity, [0, -9.81, 0])
+    viewer = Viewer(c, port=0, fps=30, shadows=False).start()
+    page = browser.new_page(viewport=VIEWPORT)
+    try:
+        page.goto(viewer.url, timeout=30_000)
+        assert wait_for(lambda: not c.waiting, timeout=30, step=0.05), "the page never showed the model"
+        cam = next(iter(viewer.server.get_clients().values())).camera
+        np.testing.assert_allclose(cam.up_direction, [0, 1, 0], atol=1e-6)
+        (ut, vt), (uf, vf) = project(cam, np.array([[0, 0.6, 0], [0, 0.0, 0]]))[0]
+        assert vf - vt > 100, (vt, vf)                       # the top is well above the foot on screen
+        assert abs(ut - uf) < 0.3 * (vf - vt)                 # and it stands nearly vertical
+        screenshot(page, "first_y_up_post.png")
+    finally:
+        page.close()
+        viewer.stop()

@@ -27,6 +27,9 @@ def add_precompute_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--materials", metavar="TOML", help="per-region materials file ([default], [[region]] with tag or box)")
     g.add_argument("--mass", choices=["consistent", "lumped", "onepoint"], default=DEFAULTS["mass"],
                    help="mass matrix rule (onepoint = CalculiX C3D4's; default %(default)s)")
+    g.add_argument("--up", choices=["x", "y", "z"], default=None,
+                   help="the input's up axis (default: y for glTF, z for the other formats); the viewer's "
+                        "camera and gravity and the mode pictures use it")
     g = p.add_argument_group("anchoring")
     g.add_argument("--fix-box", type=float, nargs=6, action="append", metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"),
                    help="fix the nodes inside this box (repeatable); none: a free body")
@@ -53,7 +56,7 @@ def precompute_kwargs(args) -> dict:
                 mass=args.mass, fix_box=args.fix_box or (), fix_nodes=args.fix_nodes, embed=args.embed,
                 lattice=args.lattice, max_tets=args.max_tets, tet_size=args.tet_size, modes=args.modes,
                 min_resolution=args.min_resolution or None, max_force=args.max_force, fps=args.fps,
-                damping=tuple(args.damping))
+                damping=tuple(args.damping), up=args.up)
 
 
 def run(args) -> int:

@@ -237,18 +237,19 @@ class ViewerController:
     @classmethod
     def from_model(cls, model, dt: float = 1e-3, name: str = "model", **kw) -> "ViewerController":
         """A controller over one model, as a one-body scene at its mesh placement: anchored when the
-        model has fixed nodes (gravity available, off at the start), else a free body in
-        weightless space (no gravity: it would fall away)."""
+        model has fixed nodes (gravity along -model.up available, off at the start), else a free
+        body in weightless space (no gravity: it would fall away).  The camera's up is model.up."""
         from ..runtime.scene import Scene
 
         if not (dt > 0 and math.isfinite(dt)):
             raise OptionError(f"--dt must be a positive number of seconds, got {dt}")
         if model.n_modes < 1:
             raise OptionError("the model has no elastic modes to simulate")
-        gravity = [0.0, 0.0, 0.0] if model.is_free else [0.0, 0.0, -9.81]
+        up = [float(v) for v in model.up]                   # the model's up axis: camera and gravity
+        gravity = [0.0, 0.0, 0.0] if model.is_free else [-9.81 * v for v in up]
 
         def build():
-            return Scene.from_models([model], dt=float(dt), gravity=gravity)
+            return Scene.from_models([model], dt=float(dt), gravity=gravity, camera={"up": up})
 
         kw.setdefault("gravity_on", False)
         return cls(build, source=name, **kw)

@@ -37,7 +37,12 @@ def write_mode_pictures(model, out_dir: str | Path, n: int = 6, scale: float = 0
     written = []
     faces = model.render_faces
     rest = model.render_vertices
-    light = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    up = np.asarray(model.up, float)
+    vertical = "xyz"[int(np.argmax(np.abs(up)))]
+    # a light from above and in front, in the model's own up
+    light = 0.8 * up + np.cross(up, [1.0, 0, 0] if abs(up[0]) < 0.9 else [0, 1.0, 0]) * 0.5
+    light /= np.linalg.norm(light)
+    size = float(np.ptp(rest, axis=0).max()) or 1.0
     for i in range(min(n, model.n_modes)):
         d = mode_displacement(model, i, scale)
         p = rest + d
@@ -49,10 +54,16 @@ def write_mode_pictures(model, out_dir: str | Path, n: int = 6, scale: float = 0
         shade = 0.45 + 0.55 * np.abs(nrm @ light)
         fig = plt.figure(figsize=(5, 5), dpi=110)
         ax = fig.add_subplot(projection="3d")
+        # the rest shape as a faint ghost, the deformed shape over it coloured by displacement
+        ax.add_collection3d(Poly3DCollection(rest[faces], facecolors=(0.6, 0.6, 0.6, 0.12), edgecolors="none"))
         ax.add_collection3d(Poly3DCollection(tri, facecolors=base * shade[:, None], edgecolors="none"))
         _axes_equal(ax, np.concatenate([rest, p]))
+        ax.view_init(elev=20, azim=-60, vertical_axis=vertical)
         ax.set_axis_off()
-        ax.set_title(f"mode {i + 1}: {model.frequencies_hz[i]:.4g} Hz")
+        sm = plt.cm.ScalarMappable(cmap="viridis", norm=plt.Normalize(0, float(np.linalg.norm(d, axis=1).max())))
+        fig.colorbar(sm, ax=ax, shrink=0.6, pad=0.02, label="displacement [m]")
+        ax.set_title(f"mode {i + 1}: {model.frequencies_hz[i]:.4g} Hz\n"
+                     f"(largest displacement {scale:g} x size = {scale * size:.3g} m; grey: rest)", fontsize=9)
         path = out / f"mode_{i + 1:02d}.png"
         fig.savefig(path, bbox_inches="tight")
         plt.close(fig)
@@ -60,6 +71,10 @@ def write_mode_pictures(model, out_dir: str | Path, n: int = 6, scale: float = 0
     fig, ax = plt.subplots(figsize=(6, 3.2), dpi=110)
     f = model.frequencies_hz
     ax.stem(np.arange(1, len(f) + 1), f, basefmt=" ", label="kept")
+    step = max(1, int(np.ceil(len(f) / 12)))               # label the frequencies, a dozen at most
+    for k in range(0, len(f), step):
+        ax.annotate(f"{f[k]:.3g}", (k + 1, f[k]), textcoords="offset points", xytext=(0, 4), ha="center",
+                    fontsize=7)
     culled = model.meta.get("culling", {}).get("culled", [])
     if culled:
         ax.plot([c["index"] + 1 for c in culled], [c["frequency_hz"] for c in culled], "rx", label="culled")
