@@ -1,9 +1,10 @@
 """Scene results to files: the .npz of arrays, and an .mp4 rendered offscreen.
 
 The renderer is a small painter's-algorithm rasterizer on matplotlib's Agg canvas: perspective
-camera that frames the whole run (or the scene's [camera]), Lambert shading with a key and a fill
-light, a checkered ground with soft contact shadows, back faces culled.  Frames go to H.264 through
-imageio-ffmpeg (which ships its own ffmpeg).
+camera that frames the whole run (or the scene's [camera]), smooth (Gouraud) shading from vertex
+normals with a key and a fill light and a highlight, a checkered ground with soft contact shadows,
+back faces of closed surfaces culled (open ones lit on both sides), optional force arrows and
+constraint markers.  Frames go to H.264 through imageio-ffmpeg (which ships its own ffmpeg).
 """
 from __future__ import annotations
 
@@ -29,7 +30,8 @@ def _camera(rec: dict, spec: dict):
     """(eye, target, up, fov) framing every body over the whole run."""
     n_bodies = len(rec["body_masses"])
     pts = np.concatenate([rec[f"vertices_{b}"].reshape(-1, 3) for b in range(n_bodies)])
-    return frame_box(spec, np.percentile(pts, 1, axis=0), np.percentile(pts, 99, axis=0), distance=1.15)
+    # the whole of every body in frame (a percentile box cropped the still of a single frame)
+    return frame_box(spec, pts.min(axis=0), pts.max(axis=0), distance=1.2)
 
 
 def _project(P, eye, target, up, fov, w, h):
@@ -43,6 +45,98 @@ def _project(P, eye, target, up, fov, w, h):
     k = 0.5 * h / np.tan(np.radians(fov) / 2)
     zz = np.maximum(z, 1e-6)
     return np.stack([w / 2 + k * x / zz, h / 2 + k * y / zz], axis=-1), z
+
+
+def vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """(n_verts, 3) unit normals: the area-weighted mean of the normals of the faces at each vertex."""
+    fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    vn = np.zeros_like(V, dtype=float)
+    for k in range(3):
+        np.add.at(vn, F[:, k], fn)
+    return vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
+
+
+def _is_closed(F: np.ndarray) -> bool:
+    """True when every edge of F (n_faces, 3) is shared by exactly two faces (back faces hidden)."""
+    e = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(e, axis=0, return_counts=True)
+    return bool(np.all(counts == 2))
+
+
+# Coarse meshes are split into sub-triangles (colours interpolated from the vertices, positions
+# linear, so the silhouette is the mesh's own) until about this many triangles face the camera.
+SMOOTH_TRIANGLES = 6000
+
+
+def _shade_body(V, F, eye, light, view_dir, base, cam):
+    """Projected triangles (k, 3, 2), their depths (k,) and RGB colours (k, 3) of one body:
+    Lambert key and fill light plus a Blinn highlight, evaluated at the vertices from their
+    normals and interpolated over the (sub)triangles: Gouraud shading on a painter's canvas.
+    Closed surfaces cull back faces; open ones (soups, sheets) are lit on both sides."""
+    V = np.asarray(V, float)
+    F = np.asarray(F)
+    vn = vertex_normals(V, F)
+    tri = V[F]
+    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    towards = np.einsum("ij,ij->i", fn, eye - tri.mean(axis=1)) > 0
+    if _is_closed(F):
+        keep, flip = towards, np.zeros(len(F), bool)
+    else:
+        keep, flip = np.ones(len(F), bool), ~towards
+    F, flip = F[keep], flip[keep]
+    # split coarse meshes: level L puts (L+1)(L+2)/2 sample points per triangle
+    level = int(np.clip(np.ceil(np.sqrt(SMOOTH_TRIANGLES / max(len(F), 1))) - 1, 0, 4))
+    bary, sub = _subdivision(level)
+    P = np.einsum("sk,fkd->fsd", bary, V[F])                      # (f, s, 3) sample positions
+    N = np.einsum("sk,fkd->fsd", bary, vn[F])
+    N = np.where(flip[:, None, None], -N, N)
+    N /= np.maximum(np.linalg.norm(N, axis=2, keepdims=True), 1e-300)
+    half = light - view_dir
+    half /= np.linalg.norm(half)
+    lam = np.clip(N @ light, 0, 1)
+    fill = np.clip(N @ -light, 0, 1)
+    spec_ = np.clip(N @ half, 0, 1) ** 40
+    rim = (1 - np.abs(N @ view_dir)) ** 3                           # a little sky light at the silhouette
+    c = base * (0.28 + 0.66 * lam[..., None] + 0.10 * fill[..., None] + 0.12 * rim[..., None]) + 0.28 * spec_[..., None]
+    xy, z = _project(P.reshape(-1, 3), *cam)
+    xy, z = xy.reshape(len(F), -1, 2), z.reshape(len(F), -1)
+    c = np.clip(c, 0, 1)
+    return (xy[:, sub].reshape(-1, 3, 2), z[:, sub].mean(axis=2).reshape(-1),
+            c[:, sub].mean(axis=2).reshape(-1, 3))
+
+
+def _subdivision(level: int):
+    """Barycentric sample points (s, 3) of a triangle split `level`+1 times along each edge, and
+    the sub-triangles (t, 3) indexing them."""
+    n = level + 1
+    pts, index = [], {}
+    for i in range(n + 1):
+        for j in range(n + 1 - i):
+            index[i, j] = len(pts)
+            pts.append((n - i - j, i, j))
+    sub = []
+    for i in range(n):
+        for j in range(n - i):
+            sub.append((index[i, j], index[i + 1, j], index[i, j + 1]))
+            if i + j < n - 1:
+                sub.append((index[i + 1, j], index[i + 1, j + 1], index[i, j + 1]))
+    return np.array(pts, float) / n, np.array(sub)
+
+
+def _overlays(ax, rec: dict, i: int, cam) -> None:
+    """Optional annotations drawn over the bodies: rec["arrows"] (F, A, 2, 3) world segments from
+    tail to head (forces), rec["markers"] (F, M, 3) world points (constraint points)."""
+    if "arrows" in rec and len(rec["arrows"][i]):
+        seg = np.asarray(rec["arrows"][i], float)
+        xy, z = _project(seg.reshape(-1, 3), *cam)
+        xy = xy.reshape(-1, 2, 2)
+        for (x0, y0), (x1, y1) in xy:
+            ax.annotate("", xy=(x1, y1), xytext=(x0, y0),
+                        arrowprops=dict(arrowstyle="-|>,head_length=0.6,head_width=0.3", color=(0.15, 0.35, 0.95),
+                                        lw=2.2, shrinkA=0, shrinkB=0))
+    if "markers" in rec and len(rec["markers"][i]):
+        xy, _ = _project(np.asarray(rec["markers"][i], float).reshape(-1, 3), *cam)
+        ax.scatter(xy[:, 0], xy[:, 1], s=36, c=[(0.9, 0.1, 0.1)], edgecolors="white", linewidths=0.8, zorder=5)
 
 
 def render_frame(rec: dict, i: int, spec: dict, size=(640, 480), camera=None, fig=None):
@@ -100,27 +194,23 @@ def render_frame(rec: dict, i: int, spec: dict, size=(640, 480), camera=None, fi
                 colors = np.zeros((len(F), 4))
                 colors[:, 3] = alpha
                 ax.add_collection(PolyCollection(sxy.reshape(-1, 3, 2), facecolors=colors, edgecolors="none"))
-    # bodies: all triangles, far to near
+    # bodies: all triangles, far to near, smooth-shaded from vertex normals
     polys, cols, depth = [], [], []
+    view_dir = (target - eye) / np.linalg.norm(target - eye)
     for bi, (V, F) in enumerate(bodies):
-        tri = V[F]
-        nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
-        cen = tri.mean(axis=1)
-        front = np.einsum("ij,ij->i", nrm, eye - cen) > 0
-        xy, z = _project(tri[front].reshape(-1, 3), eye, target, up, fov, w, h)
         base = np.array(spec["body"][bi]["color"]) if spec and spec["body"][bi].get("color") else PALETTE[bi % len(PALETTE)]
-        lam = np.clip(nrm[front] @ light, 0, 1)
-        fill = np.clip(nrm[front] @ -light, 0, 1)
-        c = np.clip(base[None] * (0.30 + 0.70 * lam[:, None] + 0.12 * fill[:, None]), 0, 1)
-        polys.append(xy.reshape(-1, 3, 2))
+        xy, z, c = _shade_body(V, F, eye, light, view_dir, base, (eye, target, up, fov, w, h))
+        polys.append(xy)
         cols.append(c)
-        depth.append(z.reshape(-1, 3).mean(axis=1))
+        depth.append(z)
     if polys:
         P, C, D = np.concatenate(polys), np.concatenate(cols), np.concatenate(depth)
         order = np.argsort(-D)
         ax.add_collection(PolyCollection(P[order], facecolors=C[order], edgecolors=C[order], linewidths=0.3))
-    ax.text(8, h - 18, f"t = {rec['time'][i]:.2f} s", fontsize=10, color=(0.2, 0.2, 0.25))
+    _overlays(ax, rec, i, (eye, target, up, fov, w, h))
+    caption = (spec or {}).get("caption")
+    ax.text(8, h - 18, caption if caption is not None else f"t = {rec['time'][i]:.2f} s", fontsize=10,
+            color=(0.2, 0.2, 0.25))
     fig.canvas.draw()
     img = np.asarray(fig.canvas.buffer_rgba())[:, :, :3].copy()
     return img, fig
