@@ -8,7 +8,7 @@ import warnings
 from .. import __version__
 from ..errors import ModaldefError
 
-SUBCOMMANDS = ("precompute", "info", "modes", "demo", "view", "simulate")
+SUBCOMMANDS = ("precompute", "info", "modes", "demo", "view", "simulate", "gallery")
 
 
 def _format_warning(message, category, filename, lineno, line=None):
