@@ -1,0 +1,162 @@
+"""The gallery: every example still produces its picture, video and figures (reduced, --quick),
+and each one's physics holds, in numbers."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from modaldef.cli.main import main
+from modaldef.gallery import NAMES, example
+from modaldef.gallery.common import PAPER_TABLE_1
+
+
+@pytest.fixture(scope="module")
+def out_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("gallery")
+
+
+_RUNS: dict = {}
+
+
+@pytest.fixture(params=NAMES)
+def result(request, out_dir):
+    """(name, figures dict) of `modaldef gallery NAME -o DIR --quick`, run once per name."""
+    name = request.param
+    if name not in _RUNS:
+        assert main(["gallery", name, "-o", str(out_dir), "--quick"]) == 0
+        _RUNS[name] = json.loads((out_dir / f"{name}.json").read_text())
+    return name, _RUNS[name]
+
+
+def test_outputs_and_figures(result, out_dir):
+    name, info = result
+    png, mp4 = out_dir / f"{name}.png", out_dir / f"{name}.mp4"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size <= 200_000
+    assert mp4.stat().st_size > 2_000
+    for key in ("nodes", "tets", "render_vertices", "modes", "steps"):
+        assert isinstance(info[key], int) and info[key] > 0, key
+    assert info["precompute_s"] > 0 and info["steps_per_second"] > 0 and info["quick"] is True
+    assert info["paper"] == PAPER_TABLE_1.get(name)
+
+
+def test_physics(result):
+    name, info = result
+    CHECKS[name](info["physics"], info)
+
+
+def _brain(p, info):
+    # an affine displacement of the lattice nodes is the same affine map at the render vertices
+    assert p["affine_error_rel"] < 1e-12
+    # held forces settle to the modal static response Phi Lambda^-1 Phi^T f (damped, 0.6 critical)
+    assert p["force_response_error_rel"] < 1e-3
+    assert abs(p["settled_displacement_m"] - p["static_displacement_m"]) < 1e-3 * p["static_displacement_m"]
+    assert info["render_vertices"] > 10 * info["nodes"]            # a fine surface in a coarse lattice
+
+
+def _dodo(p, info):
+    lo, hi = p["young_pa"]
+    assert len(p["young_pa"]) == 2 and hi / lo == pytest.approx(40)
+    # stiff parts bend by about the modulus ratio (1/40) of what the uniform lattice does; the body alike
+    assert p["beak_compliance_ratio"] < 0.1 and p["leg_compliance_ratio"] < 0.1
+    assert 0.8 < p["body_compliance_ratio"] < 1.25
+    # the ball hit the dodo: the dodo was pushed back, the ball slowed; nothing sank into the ground
+    assert p["dodo_vx_min"] < -0.1 and abs(p["ball_vx_end"]) < 0.8 * abs(p["ball_vx_before"])
+    assert p["min_ground_gap_m"] > -1e-3 * 0.12
+
+
+def _bunny(p, info):
+    # it bounced (from its modes alone: constraint contact has no restitution) but lower than it fell
+    assert p["flight_complete"]
+    assert 0.02 < p["rebound_ratio"] < 1.0
+    # the contact lasts about half a period of its lowest elastic mode
+    assert 0.5 < p["contact_duration_s"] / p["half_period_lowest_s"] < 2.0
+    assert p["energy_max_j"] <= p["energy_start_j"] * (1 + 1e-9)
+
+
+def _sphere(p, info):
+    # through the mid-air collision momentum changes by gravity's impulse only, to round-off
+    assert p["collided"]
+    assert p["momentum_error_max_ns"] < 1e-10 * p["momentum_scale_ns"]
+    assert p["energy_max_j"] <= p["energy_start_j"] * (1 + 1e-9) and p["energy_end_j"] < p["energy_start_j"]
+
+
+def _sheet(p, info):
+    # the dragged corners are at their targets after every step, to round-off, over a 0.22 m lift
+    assert p["corner_travel_m"] == pytest.approx(0.22, rel=1e-6)
+    assert p["constraint_error_max_m"] < 1e-12
+
+
+def _bat(p, info):
+    # the constraints' work is the energy the undamped wings hold, to round-off
+    assert p["work_j"] > 1e-3
+    assert p["energy_error_max_j"] < 1e-9 * p["work_j"]
+    assert p["constraint_error_max_m"] < 1e-12
+
+
+def _bar(p, info):
+    # resonant forcing grows the mode as F0 / (2 w^2) (sin wt - wt cos wt), and only that mode
+    assert p["amplitude_error_rel"] < 1e-2 and p["other_modes_max"] < 1e-12
+    # a linear mode lengthens the bar quadratically (4x at twice the amplitude), visibly at the end
+    L = p["lengthening_rel_at"]
+    assert L["0.1"] / L["0.05"] == pytest.approx(4.0, rel=0.02)
+    assert L["1"] > 0.1
+    # its second bending frequency is near Euler-Bernoulli's 6.27 times the first
+    assert p["bending_frequency_ratio"] == pytest.approx(p["euler_bernoulli_ratio"], rel=0.1)
+
+
+CHECKS = {"brain": _brain, "dodo": _dodo, "bunny": _bunny, "sphere": _sphere, "sheet": _sheet, "bat": _bat,
+          "bar": _bar}
+
+
+def test_every_example_is_checked():
+    assert sorted(CHECKS) == sorted(NAMES)
+
+
+def test_brain_embedding_is_affine_exact():
+    """Independently of the example's own number: a fresh quick brain model's embedding map sends
+    an affine node field to the same affine field at its render vertices."""
+    from modaldef.gallery import brain
+    from modaldef.gallery.common import Timer
+
+    (model,) = brain.build(True, Timer())
+    A, b = np.array([[0.1, -0.02, 0.03], [0.0, 0.05, 0.01], [0.02, 0.0, -0.04]]), np.array([0.01, -0.02, 0.005])
+    u = (model.render_matrix() @ (model.rest_positions @ A.T + b).ravel()).reshape(-1, 3)
+    assert np.abs(u - (model.render_vertices @ A.T + b)).max() < 1e-15 * 10
+
+
+def test_dodo_is_a_polygon_soup():
+    import trimesh
+
+    from modaldef.gallery.shapes import dodo
+
+    s = dodo(1)
+    tm = trimesh.Trimesh(s.vertices, s.faces, process=False)
+    assert not tm.is_watertight and len(tm.split(only_watertight=False)) >= 8
+    # one vertex (the tail's hub) is shared by three separate fans: non-manifold
+    counts = np.bincount(s.faces.ravel())
+    assert counts.max() >= 6
+
+
+def test_list_and_errors(capsys):
+    assert main(["gallery"]) == 0
+    out = capsys.readouterr().out
+    assert all(name in out for name in NAMES)
+    assert main(["gallery", "dragon", "-o", "x"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("modaldef: error: unknown gallery example 'dragon'") and "brain, dodo" in err
+    assert main(["gallery", "sheet"]) == 2
+    assert "-o DIR" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_view_scene_loads(name, tmp_path):
+    """What --view serves: the example's scene file (models saved beside it) reads and steps."""
+    from modaldef.cli.gallery import write_scene_toml
+    from modaldef.runtime.scene import Scene
+
+    path = write_scene_toml(example(name).view_scene(True), tmp_path, name)
+    scene = Scene.from_toml(path)
+    scene.step(3)
+    assert np.all(np.isfinite(scene.body_positions))
