@@ -6,7 +6,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench clean
+.PHONY: demo test bench gallery clean
 
 $(STAMP): pyproject.toml
 	PY="$(PY)" sh tools/system-packages.sh
@@ -25,6 +25,11 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_runtime.py
 	$(BIN)/python benchmarks/bench_scene.py
 	$(BIN)/python benchmarks/physics_figures.py --readme
+
+# the paper's examples at full size: docs/gallery/NAME.png/.mp4/.json, then the README's table from the JSON
+gallery: $(STAMP)
+	for name in $$($(BIN)/modaldef gallery | cut -d' ' -f1); do $(BIN)/modaldef gallery $$name -o docs/gallery || exit 1; done
+	$(BIN)/python -m modaldef.gallery.table docs/gallery README.md
 
 clean:
 	rm -rf $(VENV) build *.egg-info src/*.egg-info

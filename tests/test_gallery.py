@@ -160,3 +160,39 @@ def test_view_scene_loads(name, tmp_path):
     scene = Scene.from_toml(path)
     scene.step(3)
     assert np.all(np.isfinite(scene.body_positions))
+
+
+def test_readme_table_from_json(tmp_path):
+    """The README table is written from the JSON files: their numbers, beside the paper's row;
+    a --quick result is refused."""
+    from modaldef.errors import ModaldefError
+    from modaldef.gallery.table import BEGIN, END, update_readme
+
+    folder = tmp_path / "docs" / "gallery"
+    folder.mkdir(parents=True)
+    info = {"name": "sheet", "quick": False, "nodes": 196, "tets": 468, "render_vertices": 196, "modes": 20,
+            "precompute_s": 0.07, "steps_per_second": 63599.0, "paper": PAPER_TABLE_1["sheet"]}
+    (folder / "sheet.json").write_text(json.dumps(info))
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# x\n\n{BEGIN}\nold\n{END}\n\nmore\n")
+    update_readme(folder, readme)
+    text = readme.read_text()
+    row = next(line for line in text.splitlines() if line.startswith("| **sheet**"))
+    assert "196 / 468 / 196 / 20" in row and "63,599" in row and "195 / 486 / 195 / 20" in row and "14.4 s" in row
+    assert "docs/gallery/sheet.png" in row and "old" not in text and text.endswith("more\n")
+    (folder / "sheet.json").write_text(json.dumps({**info, "quick": True}))
+    with pytest.raises(ModaldefError, match="--quick"):
+        update_readme(folder, readme)
+
+
+def test_example_folder_runs_the_gallery(tmp_path):
+    """examples/NAME/run.py is the one command: it writes the same three files."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "examples" / "sheet" / "run.py"
+    spec = importlib.util.spec_from_file_location("sheet_run", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(["-o", str(tmp_path), "--quick"]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sheet.json", "sheet.mp4", "sheet.png"]

@@ -1,5 +1,6 @@
-"""sheet (paper figure 6): a thin sheet clamped along one edge, its two free corners dragged by
-position constraints along a path (up, in and across), then released to ring down.
+"""sheet (paper figure 6): a thin sheet clamped along one edge, its two free corners lifted by
+position constraints along smooth paths (one higher than the other: a bend and a twist), then
+released to ring down.
 
 The physics number: after every step the dragged corners are at their targets to round-off
 (the paper solves the constraint for the step's end state, section 3.3).
