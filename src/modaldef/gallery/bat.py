@@ -82,7 +82,7 @@ def run(quick: bool) -> Run:
     rec = rec_from_frames(times, [frames], [model.render_faces], [model.mass], ground, markers=markers)
     up = int(np.argmax([m[0, 2] if np.isfinite(m[0, 2]) else -1 for m in markers]))
     picture = one_frame(rec, up)
-    spec = {"body": [{"color": [0.42, 0.36, 0.40]}], "caption": "bat", "camera": {"position": [0.55, -0.75, 0.45]}}
+    spec = {"body": [{"color": [0.42, 0.36, 0.40]}], "caption": "bat", "camera": {"position": [0.42, -0.62, 0.32], "target": [0.0, 0.0, 0.0]}}
     physics = {"work_j": work, "energy_error_max_j": work_err, "constraint_error_max_m": err,
                "flap_hz": FLAP_HZ, "flap_m": FLAP_M, "lowest_frequency_hz": float(model.frequencies_hz[0])}
     return Run(models=[model], rec=rec, picture=picture, spec=spec, precompute_s=timer.seconds, n_steps=n_steps,

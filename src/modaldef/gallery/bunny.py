@@ -25,7 +25,7 @@ DROP = 0.25           # [m] the centre of mass starts this far above its height 
 
 
 def spot_surface():
-    """Spot as a SurfaceMesh, z up, feet on z = 0, HEIGHT tall, facing +x."""
+    """Spot as a SurfaceMesh, z up, feet on z = 0, HEIGHT tall, facing -x."""
     from ..mesh.io import read_mesh
     from ..mesh.types import SurfaceMesh
 
@@ -92,15 +92,26 @@ def run(quick: bool) -> Run:
     rec, seconds, n_steps, out = bounce(model, dt, 1.1 if quick else 1.8, every=int(round(1 / (30 * dt))))
     out["lowest_frequency_hz"] = float(model.frequencies_hz[0])
     out["half_period_lowest_s"] = float(np.pi / np.sqrt(model.eigenvalues[0]))
-    # the still: the frame of deepest squash
-    from .common import one_frame
+    # the still, a sequence as in the paper: falling, squashed on impact, at the top of the rebound
+    from .common import rec_from_frames
 
-    sq = [np.ptp(rec["vertices_0"][f][:, 2]) for f in range(len(rec["time"]))]
-    picture = one_frame(rec, int(np.argmin(sq)))
-    spec = {"body": [{"color": [0.92, 0.90, 0.86]}], "caption": "bunny: Spot bouncing (figure 8)"}
+    t = rec["time"]
+    V = rec["vertices_0"]
+    squash = int(np.argmin([np.ptp(v[:, 2]) for v in V]))
+    after = np.flatnonzero(t > t[squash] + 0.05)
+    apex = int(after[np.argmax(rec["body_positions"][after, 0, 2])]) if len(after) else len(t) - 1
+    falling = int(np.argmin(np.abs(t - 0.5 * out.get("touchdown_time_s", 0.2))))
+    seq = [V[falling] + [-0.45, 0, 0], V[squash], V[apex] + [0.45, 0, 0]]
+    picture = rec_from_frames([t[squash]], [[v] for v in seq], [rec["faces_0"]] * 3, [model.mass] * 3,
+                              [((0, 0, 0), (0, 0, 1))])
+    cream = [0.92, 0.90, 0.86]
+    spec = {"body": [{"color": cream}], "caption": "bunny: Spot bouncing (figure 8)"}
+    still = {"body": [{"color": cream}] * 3, "caption": "bunny (figure 8): Spot falls, squashes, rebounds",
+             "camera": {"position": [0.1, -1.45, 0.45], "target": [0.0, 0.0, 0.17]}}
     return Run(models=[model], rec=rec, picture=picture, spec=spec, precompute_s=timer.seconds, n_steps=n_steps,
                step_s=seconds, physics=out, dt=dt,
-               notes="Spot the cow (public domain) stands in for the Stanford bunny; constraint contact")
+               notes="Spot the cow (public domain) stands in for the Stanford bunny; constraint contact",
+               extra={"picture_spec": still})
 
 
 def view_scene(quick: bool) -> dict:

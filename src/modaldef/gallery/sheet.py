@@ -1,5 +1,5 @@
 """sheet (paper figure 6): a thin sheet clamped along one edge, its two free corners lifted by
-position constraints along smooth paths (one higher than the other: a bend and a twist), then
+position constraints along smooth paths (one up, one down: a twist), then
 released to ring down.
 
 The physics number: after every step the dragged corners are at their targets to round-off
@@ -27,12 +27,13 @@ def build(quick: bool, timer: Timer):
 
 def corner_path(t: np.ndarray) -> np.ndarray:
     """(len(t), 2, 3) offsets of the two dragged corners from rest at times t [s]: a smooth
-    lift of 0.22 m and 0.08 m (a bend and a twist) from t = 0 to 1 s, then held."""
+    lift of one corner by 0.22 m and a drop of the other by 0.12 m (a twist) from t = 0 to 1 s,
+    then held."""
     s = np.clip(np.asarray(t, float), 0, 1)
     e = s * s * (3 - 2 * s)                                 # smoothstep: no jump in velocity
     # out of the plane only: a linear model turns in-plane pulls into stretching (kN), lifts into bending
     lift = np.stack([0 * e, 0 * e, 0.22 * e], axis=-1)
-    twist = np.stack([0 * e, 0 * e, 0.08 * e], axis=-1)
+    twist = np.stack([0 * e, 0 * e, -0.12 * e], axis=-1)
     return np.stack([lift, twist], axis=1)
 
 
@@ -55,7 +56,7 @@ def run(quick: bool) -> Run:
     step_timer = Timer()
     for k in range(n_steps):
         t1 = (k + 1) * dt
-        if t1 <= t_drag:
+        if t1 <= t_drag + 0.5 * dt:
             target = rest + corner_path(np.array([t1]))[0]
             drag.move(target)
         elif drag is not None:
@@ -71,11 +72,11 @@ def run(quick: bool) -> Run:
         if (k + 1) % every == 0 or k + 1 == n_steps:
             frames.append(sim.surface_positions().copy())
             times.append(t1)
-            markers.append(target.copy() if t1 <= t_drag else np.full((2, 3), np.nan))
+            markers.append(target.copy() if drag is not None else np.full((2, 3), np.nan))
     ground = [((0, 0, -0.25), (0, 0, 1))]
     rec = rec_from_frames(times, [frames], [model.render_faces], [model.mass], ground, markers=markers)
     # the still: the rest sheet on the left, the dragged one (end of the drag) on the right
-    i = int(np.argmin(np.abs(np.asarray(times) - t_drag)))
+    i = int(np.argmin(np.abs(np.asarray(times) - (t_drag - 0.1))))
     rest_copy = (model.render_vertices + [0, -1.4 * LY, 0], model.render_faces)
     picture = one_frame(rec, i, copies=[rest_copy])
     spec = {"body": [{"color": [0.30, 0.55, 0.85]}, {"color": [0.55, 0.60, 0.70]}], "caption": "sheet (figure 6)"}

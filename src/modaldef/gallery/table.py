@@ -19,7 +19,7 @@ BEGIN, END = "<!-- gallery:begin -->", "<!-- gallery:end -->"
 
 
 def _secs(s: float) -> str:
-    return f"{s / 60:.0f} min" if s >= 120 else f"{s:.2g} s" if s < 10 else f"{s:.1f} s"
+    return f"{s / 60:.0f} min" if s >= 120 else f"{s:.2g} s" if s < 1 else f"{s:.1f} s"
 
 
 def table(folder: Path, link_prefix: str) -> str:
