@@ -196,3 +196,24 @@ def test_example_folder_runs_the_gallery(tmp_path):
     spec.loader.exec_module(mod)
     assert mod.main(["-o", str(tmp_path), "--quick"]) == 0
     assert sorted(p.name for p in tmp_path.iterdir()) == ["sheet.json", "sheet.mp4", "sheet.png"]
+
+
+def test_renderer_smooth_shading_parts():
+    """The renderer's smooth shading: vertex normals of a sphere are its radial directions; the
+    sub-triangle split covers each triangle with barycentric weights summing to one; closed
+    surfaces are told from open ones (whose back faces are drawn)."""
+    from modaldef.export.video import _is_closed, _subdivision, vertex_normals
+    from modaldef.gallery.shapes import bat, uv_sphere
+
+    d, f = uv_sphere(30, 40)
+    n = vertex_normals(0.3 * d, f)
+    assert np.abs(np.einsum("ij,ij->i", n, d)).min() > 0.995 and np.einsum("ij,ij->i", n, d).min() > 0
+    for level in range(4):
+        bary, sub = _subdivision(level)
+        assert len(sub) == (level + 1) ** 2 and np.allclose(bary.sum(axis=1), 1) and bary.min() >= 0
+        # the sub-triangles tile the triangle: their areas (in barycentric space) sum to its area
+        a = bary[sub][:, :, 1:]
+        e1, e2 = a[:, 1] - a[:, 0], a[:, 2] - a[:, 0]
+        area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+        assert area.sum() == pytest.approx(0.5)
+    assert _is_closed(f) and not _is_closed(bat(1).faces)

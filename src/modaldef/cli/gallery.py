@@ -21,7 +21,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
                        description=__doc__.split("\n\n", 1)[1])
     p.add_argument("name", nargs="?", metavar="NAME", help="example name (omit to list them)")
     p.add_argument("-o", "--output", metavar="DIR", help="folder for NAME.png, NAME.mp4 and NAME.json")
-    p.add_argument("--quick", action="store_true", help="reduced meshes, duration and picture size (for tests)")
+    p.add_argument("--quick", action="store_true",
+                   help="reduced meshes, duration and picture size (for tests; with --view: the reduced meshes)")
     p.add_argument("--view", action="store_true", help="open the example live in the browser viewer")
     add_server_options(p)
     return p
@@ -78,7 +79,7 @@ def _view(name: str, mod, args) -> int:
     from .view import serve_scene
 
     print(f"building the {name} example ...", file=sys.stderr, flush=True)
-    scene = mod.view_scene(False)
+    scene = mod.view_scene(args.quick)
     with tempfile.TemporaryDirectory(prefix=f"modaldef-{name}-") as tmp:
         path = write_scene_toml(scene, Path(tmp), name)
         return serve_scene(str(path), args)

@@ -111,7 +111,7 @@ def run(quick: bool) -> Run:
     video = {"body": [{"color": [0.85, 0.42, 0.30]}], "camera": {"position": [0.2, -2.1, 0.35], "target": [0.5, 0.0, 0.0]}}
     return Run(models=[model], rec=rec, picture=picture, spec=video, precompute_s=timer.seconds,
                n_steps=n_steps, step_s=step_timer.seconds, physics=physics, dt=dt,
-               notes="resonant forcing of the second z-bending mode, undamped", extra={"picture_spec": spec})
+               notes="resonant forcing of the second z-bending mode, undamped", picture_spec=spec)
 
 
 def view_scene(quick: bool) -> dict:

@@ -118,7 +118,7 @@ def run(quick: bool) -> Run:
     video = {"body": [{"color": pink}], "camera": {"position": cam["position"], "target": list(c)}}
     return Run(models=[model], rec=rec, picture=picture, spec=video, precompute_s=timer.seconds, n_steps=n_steps,
                step_s=step_timer.seconds, physics=physics, dt=dt,
-               notes="held forces pushing three points, then released", extra={"picture_spec": spec})
+               notes="held forces pushing three points, then released", picture_spec=spec)
 
 
 def view_scene(quick: bool) -> dict:

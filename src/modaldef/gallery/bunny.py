@@ -111,7 +111,7 @@ def run(quick: bool) -> Run:
     return Run(models=[model], rec=rec, picture=picture, spec=spec, precompute_s=timer.seconds, n_steps=n_steps,
                step_s=seconds, physics=out, dt=dt,
                notes="Spot the cow (public domain) stands in for the Stanford bunny; constraint contact",
-               extra={"picture_spec": still})
+               picture_spec=still)
 
 
 def view_scene(quick: bool) -> dict:

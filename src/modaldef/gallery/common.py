@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +33,8 @@ class Run:
       (F, n_b, 3), faces_b, ground_points / ground_normals (G, 3)), optionally arrows
       (F, A, 2, 3) and markers (F, M, 3): what the video shows.
     picture: a recording of one frame (same layout) for the still, e.g. with rest copies beside.
-    spec: renderer settings (camera, body colours, caption), the scene-file layout.
+    spec: renderer settings for the video (camera, body colours, caption), the scene-file layout;
+      picture_spec: the same for the still (default: spec).
     precompute_s: wall time of every precompute the example ran [s].
     n_steps, step_s: steps taken and their wall time [s] (recording and rendering excluded).
     physics: the example's own numbers (JSON-ready floats).
@@ -49,7 +50,7 @@ class Run:
     physics: dict
     dt: float
     notes: str = ""
-    extra: dict = field(default_factory=dict)
+    picture_spec: dict | None = None
 
     @property
     def steps_per_second(self) -> float:
@@ -161,7 +162,7 @@ def save_png(path: Path, img: np.ndarray) -> Path:
     """Write an (h, w, 3) uint8 image as a palette PNG (small enough to commit)."""
     from PIL import Image
 
-    im = Image.fromarray(img).quantize(colors=192, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
+    im = Image.fromarray(img).quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE)
     tmp = path.with_name(path.name + ".part")
     im.save(tmp, format="PNG", optimize=True)
     tmp.replace(path)
@@ -174,7 +175,7 @@ def write_outputs(name: str, run: Run, out_dir: Path, quick: bool, picture_size=
     from ..export.video import render_frame, write_video
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    pspec = run.extra.get("picture_spec", run.spec)
+    pspec = run.picture_spec or run.spec
     img, _ = render_frame(run.picture, 0, pspec, picture_size, camera=_camera_of(run.picture, pspec))
     save_png(out_dir / f"{name}.png", img)
     write_video(out_dir / f"{name}.mp4", run.rec, run.spec, size=video_size)

@@ -94,7 +94,7 @@ def _scene(models, dt: float):
 def run(quick: bool) -> Run:
     timer = Timer()
     models = build(quick, timer)
-    (uniform,) = build(quick, timer, stiff=False)
+    (uniform,) = build(quick, Timer(), stiff=False)          # the comparison: not part of the example's time
     stiff, soft = local_compliance(models[0]), local_compliance(uniform)
     dt = 1e-3
     scene = _scene(models, dt)
@@ -125,7 +125,7 @@ def run(quick: bool) -> Run:
     }
     return Run(models=models, rec=rec, picture=picture, spec=spec, precompute_s=timer.seconds, n_steps=n_steps,
                step_s=seconds, physics=physics, dt=dt,
-               notes="polygon soup embedded; beak and legs 40x stiffer; precompute time includes the uniform comparison model")
+               notes="polygon soup embedded; beak and legs 40x stiffer than the body")
 
 
 def view_scene(quick: bool) -> dict:
