@@ -84,6 +84,8 @@ def _shade_body(V, F, eye, light, view_dir, base, cam):
     else:
         keep, flip = np.ones(len(F), bool), ~towards
     F, flip = F[keep], flip[keep]
+    if not len(F):                                                  # all of it faces away
+        return np.zeros((0, 3, 2)), np.zeros(0), np.zeros((0, 3))
     # split coarse meshes: level L puts (L+1)(L+2)/2 sample points per triangle
     level = int(np.clip(np.ceil(np.sqrt(SMOOTH_TRIANGLES / max(len(F), 1))) - 1, 0, 4))
     bary, sub = _subdivision(level)
@@ -198,7 +200,8 @@ def render_frame(rec: dict, i: int, spec: dict, size=(640, 480), camera=None, fi
     polys, cols, depth = [], [], []
     view_dir = (target - eye) / np.linalg.norm(target - eye)
     for bi, (V, F) in enumerate(bodies):
-        base = np.array(spec["body"][bi]["color"]) if spec and spec["body"][bi].get("color") else PALETTE[bi % len(PALETTE)]
+        given = (spec or {}).get("body", [])
+        base = np.array(given[bi]["color"]) if bi < len(given) and given[bi].get("color") else PALETTE[bi % len(PALETTE)]
         xy, z, c = _shade_body(V, F, eye, light, view_dir, base, (eye, target, up, fov, w, h))
         polys.append(xy)
         cols.append(c)
