@@ -63,7 +63,7 @@ def _dodo(p, info):
     assert 0.8 < p["body_compliance_ratio"] < 1.25
     # the ball hit the dodo: the dodo was pushed back, the ball slowed; nothing sank into the ground
     assert p["dodo_vx_min"] < -0.1 and abs(p["ball_vx_end"]) < 0.8 * abs(p["ball_vx_before"])
-    assert p["min_ground_gap_m"] > -1e-3 * 0.12
+    assert p["min_ground_gap_m"] > -1e-3 * 0.12       # the scene's penetration tolerance: 1e-3 x the 0.12 m ball
 
 
 def _bunny(p, info):
@@ -217,3 +217,14 @@ def test_renderer_smooth_shading_parts():
         area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
         assert area.sum() == pytest.approx(0.5)
     assert _is_closed(f) and not _is_closed(bat(1).faces)
+
+
+def test_dodo_materials_file_is_the_example_s():
+    """examples/dodo/materials.toml (the --materials layout) is what the example uses."""
+    from pathlib import Path
+
+    from modaldef.fem.materials import read_materials_toml
+    from modaldef.gallery import dodo
+
+    path = Path(__file__).resolve().parent.parent / "examples" / "dodo" / "materials.toml"
+    assert read_materials_toml(path) == dodo.materials()
