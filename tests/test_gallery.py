@@ -70,6 +70,8 @@ def _bunny(p, info):
     # it bounced (from its modes alone: constraint contact has no restitution) but lower than it fell
     assert p["flight_complete"]
     assert 0.02 < p["rebound_ratio"] < 1.0
+    # it deforms on impact: its centre sinks below the height at which its feet touched (by cm)
+    assert p["squash_m"] > 0.005
     # the contact lasts about half a period of its lowest elastic mode
     assert 0.5 < p["contact_duration_s"] / p["half_period_lowest_s"] < 2.0
     assert p["energy_max_j"] <= p["energy_start_j"] * (1 + 1e-9)

@@ -188,6 +188,11 @@ def render_frame(rec: dict, i: int, spec: dict, size=(640, 480), camera=None, fi
         ax.add_collection(PolyCollection(xy[keep][order], facecolors=col, edgecolors="none", antialiased=False))
         if spec is None or spec.get("video", {}).get("shadows", True):
             for V, F in bodies:
+                if _is_closed(F):
+                    # the faces turned away from the ground cover a closed body's shadow (once,
+                    # where it is convex); all of them would darken it twice
+                    tri = V[F]
+                    F = F[np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]) @ gn > 0]
                 d = (V - gp) @ gn
                 flat = V - d[:, None] * gn
                 sxy, sz = _project(flat[F].reshape(-1, 3), eye, target, up, fov, w, h)

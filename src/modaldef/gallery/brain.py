@@ -16,7 +16,7 @@ from .common import Run, Timer, one_frame, precompute_timed, rec_from_frames
 
 TITLE = "a folded brain (18k vertices) in a 300-node lattice, pushed by forces"
 FIGURE = "1"
-PUSH = 0.012          # the static displacement [m] of the most-pushed point the forces are scaled to
+PUSH = 0.018          # the static displacement [m] of the most-pushed point the forces are scaled to
 
 
 def build(quick: bool, timer: Timer):

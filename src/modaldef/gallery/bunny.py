@@ -7,8 +7,10 @@ the constraint kind (no restitution coefficient): a rigid body would stop dead o
 rebound comes from the elastic modes alone, squashed by the impact and springing back.
 
 Physics numbers: the rebound height (apex of the centre of mass over its height at touch-down,
-as a fraction of the drop), the contact duration (first touch to lift-off) against the half
-period pi / w of the lowest elastic mode, and the energy (never above the initial one).
+as a fraction of the drop), the squash (how far the centre of mass sinks below its touch-down
+height: a rigid body landing upright could not), the contact duration (first touch to
+lift-off) against the half period pi / w of the lowest elastic mode, and the energy (never above
+the initial one).
 """
 from __future__ import annotations
 
@@ -16,7 +18,7 @@ from importlib import resources
 
 import numpy as np
 
-from .common import Run, Timer, precompute_timed, record_scene
+from .common import Run, Timer, precompute_timed, rec_from_frames, record_scene
 
 TITLE = "Spot (a public-domain cow, for the Stanford bunny) bouncing off the ground"
 FIGURE = "8"
@@ -82,6 +84,7 @@ def bounce(model, dt: float, t_end: float, every: int = 1):
                        rebound_ratio=(apex - touch) / DROP, flight_complete=bool(len(back) or z[-1] < apex))
         out["touchdown_time_s"] = (i0 + 1) * dt
         out["min_com_m"] = float(z[i0:].min())
+        out["squash_m"] = touch - out["min_com_m"]      # how far the centre sank below its touch-down height
     return rec, seconds, n_steps, out
 
 
@@ -93,8 +96,6 @@ def run(quick: bool) -> Run:
     out["lowest_frequency_hz"] = float(model.frequencies_hz[0])
     out["half_period_lowest_s"] = float(np.pi / np.sqrt(model.eigenvalues[0]))
     # the still, a sequence as in the paper: falling, squashed on impact, at the top of the rebound
-    from .common import rec_from_frames
-
     t = rec["time"]
     V = rec["vertices_0"]
     squash = int(np.argmin([np.ptp(v[:, 2]) for v in V]))

@@ -34,21 +34,22 @@ def uv_sphere(n_lat: int, n_lon: int) -> tuple[np.ndarray, np.ndarray]:
 def brain(n_lat: int = 118, n_lon: int = 160, length: float = 0.16, seed: int = 3) -> SurfaceMesh:
     """A brain-like closed surface: two hemispheres split by a deep fissure, covered in gyri.
 
-    The folds are the level sets of a smooth random field (a sum of plane waves on the unit
-    sphere): sulci are cut where the field crosses zero, so they wind and branch like a
-    cortex.  n_lat*n_lon + 2 vertices (18,882 by default); `length` front to back [m].
+    The folds follow the level sets of a smooth random field on the unit sphere (a sum of plane
+    waves): a sulcus is cut wherever sin(2 field) crosses zero, so the grooves come in nested,
+    winding bands like a cortex's.  n_lat*n_lon + 2 vertices (18,882 by default); `length`
+    front to back [m].
     """
     d, faces = uv_sphere(n_lat, n_lon)
     rng = np.random.default_rng(seed)
     k = rng.normal(size=(14, 3))
-    k *= (rng.uniform(5.0, 9.0, size=14) / np.linalg.norm(k, axis=1))[:, None]
+    k *= (rng.uniform(6.0, 9.0, size=14) / np.linalg.norm(k, axis=1))[:, None]
     field = np.sin(d @ k.T + rng.uniform(0, 2 * np.pi, 14)).sum(axis=1) / np.sqrt(14 / 2)
-    sulci = np.exp(-(field / 0.35) ** 2)                                # 1 in a sulcus, 0 on a gyrus
-    fissure = np.exp(-(d[:, 1] / 0.09) ** 2) * np.clip(d[:, 2] + 0.6, 0, None)   # between the hemispheres
-    r = 1.0 - 0.07 * sulci - 0.16 * fissure
+    sulci = np.exp(-(np.sin(2.0 * field) / 0.35) ** 2)                 # 1 in a sulcus, 0 on a gyrus
+    fissure = np.exp(-(d[:, 1] / 0.07) ** 2) * np.clip(d[:, 2] + 0.6, 0, None)   # between the hemispheres
+    r = 1.0 - 0.06 * sulci - 0.2 * fissure
     shape = np.array([1.0, 0.82, 0.68])                                  # long, wide, flatter
     v = d * r[:, None] * shape
-    v[:, 2] -= 0.18 * np.clip(-d[:, 2], 0, None) ** 2 * (np.abs(d[:, 0]) < 0.6)   # flatter base
+    v[:, 2] -= 0.18 * np.clip(-d[:, 2], 0, None) ** 2 * np.clip(1 - (d[:, 0] / 0.7) ** 2, 0, None)   # flatter base
     v *= length / (v[:, 0].max() - v[:, 0].min())
     return SurfaceMesh(v, faces, source="gallery:brain")
 
