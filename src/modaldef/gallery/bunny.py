@@ -106,7 +106,8 @@ def run(quick: bool) -> Run:
     picture = rec_from_frames([t[squash]], [[v] for v in seq], [rec["faces_0"]] * 3, [model.mass] * 3,
                               [((0, 0, 0), (0, 0, 1))])
     cream = [0.92, 0.90, 0.86]
-    spec = {"body": [{"color": cream}], "caption": "bunny: Spot bouncing (figure 8)"}
+    spec = {"body": [{"color": cream}], "caption": "bunny: Spot bouncing (figure 8)",
+            "camera": {"position": [0.25, -1.3, 0.5], "target": [0.0, 0.0, 0.2]}}
     still = {"body": [{"color": cream}] * 3, "caption": "bunny (figure 8): Spot falls, squashes, rebounds",
              "camera": {"position": [0.1, -1.45, 0.45], "target": [0.0, 0.0, 0.17]}}
     return Run(models=[model], rec=rec, picture=picture, spec=spec, precompute_s=timer.seconds, n_steps=n_steps,

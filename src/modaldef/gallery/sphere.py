@@ -25,8 +25,8 @@ def build(quick: bool, timer: Timer):
     return [a, b]
 
 
-BODIES = [{"position": [-0.45, 0.0, 0.6], "velocity": [2.6, 0.0, 1.2], "angular_velocity": [0, 4.0, 0]},
-          {"position": [0.45, 0.04, 0.62], "velocity": [-2.6, 0.0, 1.2]}]
+BODIES = [{"position": [-0.45, 0.0, 0.6], "velocity": [1.6, 0.0, 2.0], "angular_velocity": [0, 4.0, 0]},
+          {"position": [0.45, 0.04, 0.62], "velocity": [-1.6, 0.0, 2.0]}]
 
 
 def run(quick: bool) -> Run:
@@ -39,7 +39,7 @@ def run(quick: bool) -> Run:
     m = scene.masses
     p0 = (m[:, None] * scene.body_velocities).sum(axis=0)
     g = 9.81
-    t_end = 1.0 if quick else 2.0
+    t_end = 1.0 if quick else 1.5
     n_steps = int(round(t_end / dt))
     p_err, collided, energy, aloft = [0.0], [False], [], [True]
     e0 = float(scene.energy())
@@ -57,14 +57,16 @@ def run(quick: bool) -> Run:
     vx = rec["body_velocities"][:, :, 0]
     hit = int(np.argmax(vx[:, 0] < 0)) if np.any(vx[:, 0] < 0) else 0
     picture = one_frame(rec, max(hit - 1, 0))
-    spec = {"body": [{"color": [0.85, 0.42, 0.30]}, {"color": [0.30, 0.55, 0.85]}], "caption": "sphere",
-            "camera": {"position": [0.2, -1.9, 0.9]}}
+    colours = [{"color": [0.85, 0.42, 0.30]}, {"color": [0.30, 0.55, 0.85]}]
+    spec = {"body": colours, "caption": "sphere"}             # the video frames the balls' whole paths
+    still = {**spec, "camera": {"position": [0.3, -1.5, 1.0], "target": [0.0, 0.0, 0.45]}}
     momentum_scale = float(np.abs(m[:, None] * np.array([b["velocity"] for b in BODIES])).max())
     physics = {"momentum_error_max_ns": p_err[0], "momentum_scale_ns": momentum_scale, "collided": collided[0],
                "vx_after_collision": [float(v) for v in vx[min(hit + 2, len(vx) - 1)]],
                "energy_start_j": e0, "energy_max_j": float(max(energy)), "energy_end_j": energy[-1]}
     return Run(models=models, rec=rec, picture=picture, spec=spec, precompute_s=timer.seconds, n_steps=n_steps,
-               step_s=seconds, physics=physics, dt=dt, notes="two free balls, constraint contact")
+               step_s=seconds, physics=physics, dt=dt, notes="two free balls, constraint contact",
+               picture_spec=still)
 
 
 def view_scene(quick: bool) -> dict:
