@@ -75,7 +75,7 @@ def run(quick: bool) -> Run:
             markers.append(target.copy() if drag is not None else np.full((2, 3), np.nan))
     ground = [((0, 0, -0.25), (0, 0, 1))]
     rec = rec_from_frames(times, [frames], [model.render_faces], [model.mass], ground, markers=markers)
-    # the still: the rest sheet on the left, the dragged one (end of the drag) on the right
+    # the still: the rest sheet beside the dragged one (just before the release)
     i = int(np.argmin(np.abs(np.asarray(times) - (t_drag - 0.1))))
     rest_copy = (model.render_vertices + [0, -1.4 * LY, 0], model.render_faces)
     picture = one_frame(rec, i, copies=[rest_copy])
