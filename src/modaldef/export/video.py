@@ -27,11 +27,13 @@ def save_npz(path, rec: dict) -> Path:
 
 
 def _camera(rec: dict, spec: dict):
-    """(eye, target, up, fov) framing every body over the whole run."""
+    """(eye, target, up, fov) framing every body over the whole run (a one-frame recording: all of it)."""
     n_bodies = len(rec["body_masses"])
     pts = np.concatenate([rec[f"vertices_{b}"].reshape(-1, 3) for b in range(n_bodies)])
-    # the whole of every body in frame (a percentile box cropped the still of a single frame)
-    return frame_box(spec, pts.min(axis=0), pts.max(axis=0), distance=1.2)
+    if len(rec["time"]) == 1:
+        # a still: all of every body in frame (a percentile box would crop its extremities)
+        return frame_box(spec, pts.min(axis=0), pts.max(axis=0), distance=1.2)
+    return frame_box(spec, np.percentile(pts, 1, axis=0), np.percentile(pts, 99, axis=0), distance=1.15)
 
 
 def _project(P, eye, target, up, fov, w, h):
