@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 from ..errors import ModaldefError
-from . import NAMES
+from . import NAMES, example
 
 BEGIN, END = "<!-- gallery:begin -->", "<!-- gallery:end -->"
 
@@ -37,13 +37,13 @@ def table(folder: Path, link_prefix: str) -> str:
         if info.get("quick"):
             raise ModaldefError(f"'{path}' is from a --quick run; regenerate it with `make gallery`")
         p = info.get("paper")
-        fig = "" if not p else (f" (fig. {p['figure']})" if p["figure"] != "video" else " (video)")
-        if name == "bar":
-            fig = " (fig. 2)"
+        figure = example(name).FIGURE
+        fig = f" (fig. {figure})" if figure != "video" else " (video)"
         ours = f"{info['nodes']:,} / {info['tets']:,} / {info['render_vertices']:,} / {info['modes']}"
         paper = (f"{p['nodes']:,} / {p['tets']:,} / {p['render_vertices']:,} / {p['modes']}", _secs(p["precompute_s"])) \
             if p else ("not in Table 1", "")
-        rows.append(f"| **{name}**{fig} | ![{name}]({link_prefix}{name}.png) | {ours} | {_secs(info['precompute_s'])} "
+        rows.append(f"| **{name}**{fig} | <img src=\"{link_prefix}{name}.png\" alt=\"{name}\" width=\"240\"> | {ours} "
+                    f"| {_secs(info['precompute_s'])} "
                     f"| {info['steps_per_second']:,.0f} | {paper[0]} | {paper[1]} |")
     if not found:
         raise ModaldefError(f"no gallery figures (NAME.json) in '{folder}'; run `make gallery` first")
