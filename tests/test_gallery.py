@@ -230,3 +230,19 @@ def test_dodo_materials_file_is_the_example_s():
 
     path = Path(__file__).resolve().parent.parent / "examples" / "dodo" / "materials.toml"
     assert read_materials_toml(path) == dodo.materials()
+
+
+def test_spot_ships_with_its_provenance():
+    """The bunny example's mesh is packaged with the project (never read from elsewhere), with
+    its licence beside it: Spot, closed, public domain."""
+    from importlib import resources
+
+    from modaldef.gallery.bunny import HEIGHT, spot_surface
+
+    data = resources.files("modaldef.gallery") / "data"
+    assert "public domain" in (data / "SPOT.txt").read_text()
+    s = spot_surface()
+    counts = np.bincount(np.sort(np.concatenate([s.faces[:, [0, 1]], s.faces[:, [1, 2]], s.faces[:, [2, 0]]]),
+                                 axis=1) @ [s.n_vertices, 1])
+    assert s.n_vertices == 2930 and set(counts[counts > 0]) == {2}          # watertight: every edge twice
+    assert s.vertices[:, 2].min() == pytest.approx(0, abs=1e-12) and s.vertices[:, 2].max() == pytest.approx(HEIGHT)
