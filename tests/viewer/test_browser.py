@@ -1,6 +1,6 @@
 """The viewer in a real browser: headless Chromium (software WebGL) driven by Playwright.
 
-The page loads and draws the demo creature (pixel statistics inside its silhouette against the
+The page loads and draws a soft creature (pixel statistics inside its silhouette against the
 background), a mouse drag on it moves its vertices the way the mouse went, a GUI control changes
 its parameter, and the server shuts down cleanly with the page still open.  Screenshots are kept
 in tests/artifacts/viewer/.  Software WebGL draws a few frames per second: waits are polls with
@@ -65,11 +65,13 @@ def screenshot(page, name):
 
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
-    from modaldef.cli.demo import demo_model
+    import modaldef
     from modaldef.viewer.controller import ViewerController
     from modaldef.viewer.server import Viewer
 
-    model = demo_model(tmp_path_factory.mktemp("cache"))
+    # a soft creature (10k-vertex surface) embedded in a lattice, anchored at its feet
+    model = modaldef.precompute("blob:0.6:5", fix_box=[(-1.0, -1.0, -1.0, 1.0, 1.0, -0.14)], modes=30, young=2e5,
+                                poisson=0.4, density=1000.0, embed=True, lattice=10, damping=(2e-4, 0.6))
     viewer = Viewer(ViewerController.from_model(model), port=0, fps=30, shadows=False, environment=False,
                     grid=False).start()
     viewer.model = model

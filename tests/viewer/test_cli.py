@@ -57,19 +57,25 @@ def test_demo_builds_fast_then_uses_the_cache(tmp_path, capsys):
     code, out, err = run(capsys, "demo", "--cache", str(tmp_path), "--precompute-only")
     built = time.perf_counter() - t0
     assert code == 0, err
-    path = tmp_path / os.path.basename(out.strip())
-    assert path.exists() and "precomputing the demo creature" in err
+    paths = [tmp_path / os.path.basename(line) for line in out.split()]
+    assert len(paths) == 2 and all(p.exists() for p in paths) and "precomputing the demo's Spot" in err
     assert built < 10.0                                    # "within seconds" (about 1 s here)
     code, out, err = run(capsys, "demo", "--cache", str(tmp_path), "--precompute-only")
-    assert code == 0 and "using cached" in err
-    model = demo_cli.demo_model(tmp_path)
-    assert model.n_render_vertices > 10_000 and len(model.fixed_nodes) > 0
-    assert model.frequencies_hz[0] < 10.0                  # soft: drags and pokes visibly bend it
+    assert code == 0 and err.count("using cached") == 2
+    spot, ball = demo_cli.demo_models(tmp_path)
+    assert spot.n_render_vertices > 2_000 and len(spot.fixed_nodes) > 0 and ball.is_free
+    assert 1.0 < spot.frequencies_hz[0] < 10.0             # soft: drags, pokes and the ball visibly move her
+    # Spot stands on the ground: her clamped hooves at z = 0, nothing below it
+    sc = demo_cli.demo_scene(spot, ball)
+    assert bool(sc.anchored[0]) and not bool(sc.anchored[1])
+    assert abs(sc.vertices(0)[:, 2].min()) < 1e-9 and sc.vertices(1)[:, 2].min() > 0
+    sc.step(round(0.5 / sc.dt))                             # the ball rests beside her; she settles
+    assert abs(sc.body_velocities[1]).max() < 0.05 and sc.min_ground_gap() > -1e-3
     # A damaged cache is rebuilt, not fatal.
-    path.write_bytes(b"not a model")
+    paths[0].write_bytes(b"not a model")
     code, out, err = run(capsys, "demo", "--cache", str(tmp_path), "--precompute-only")
     assert code == 0 and "rebuilding" in err
-    np.testing.assert_array_equal(demo_cli.demo_model(tmp_path).render_faces, model.render_faces)
+    np.testing.assert_array_equal(demo_cli.demo_models(tmp_path)[0].render_faces, spot.render_faces)
 
 
 def _sigint_ignored_and_blocked():

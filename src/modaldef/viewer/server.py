@@ -52,6 +52,20 @@ def rotation_to(normal) -> np.ndarray:
     return q / np.linalg.norm(q)
 
 
+def _faceted(vertices: np.ndarray, faces: np.ndarray) -> bool:
+    """Whether a surface is better drawn flat: its faces meet at sharp edges (a box), rather than
+    approximating a smooth surface (a sphere, a scan), where smooth shading hides the facets."""
+    from .drawing import vertex_normals
+
+    v = np.asarray(vertices, np.float32)
+    tri = v[faces]
+    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-30)
+    vn = vertex_normals(v, faces)
+    cos = np.einsum("fj,fkj->fk", fn, vn[faces])             # face normal . its corners' normals
+    return bool(np.median(cos) < 0.95)
+
+
 def nice_step(x: float) -> float:
     """1, 2 or 5 times a power of ten, near x > 0."""
     e = math.floor(math.log10(x))
@@ -86,12 +100,13 @@ class Viewer(ViserApp):
     environment map takes seconds (and its reflections wash body colours out: off by default).  grid: a faint grid just below the bodies when the scene has no ground (scale and
     up).  wait_for_viewer: the clock waits until a browser connects (and again when the last one
     leaves; the next starts the scene again); follow: the camera follows the bodies when they
-    leave the view (a GUI toggle).  `start()` (or a `with` block) starts it, `stop()` stops it.
+    leave the view (a GUI toggle); hint: the what-to-do line under the title (markdown).  `start()`
+    (or a `with` block) starts it, `stop()` stops it.
     """
 
     def __init__(self, controller: ViewerController, *, host: str = "127.0.0.1", port: int = 8080,
                  fps: float = 60.0, title: str | None = None, shadows: bool = True, environment: bool = False,
-                 grid: bool = True, wait_for_viewer: bool = True, follow: bool = True):
+                 grid: bool = True, wait_for_viewer: bool = True, follow: bool = True, hint: str | None = None):
         self._init_serving(host, port, fps)
         if not isinstance(controller, ViewerController):
             raise TypeError("Viewer needs a ViewerController (ViewerController.from_model(model) for a model)")
@@ -116,6 +131,7 @@ class Viewer(ViserApp):
         self._glb_t = 0.0
         self._tet_sent: list = []
         self.wait_for_viewer, self.follow = bool(wait_for_viewer), bool(follow)
+        self.hint = hint
         import threading
 
         self._clients: dict = {}          # client id -> {"since": connect time, "ready": shows the scene}
@@ -245,7 +261,7 @@ class Viewer(ViserApp):
             faces = np.asarray(sc.faces(b), np.uint32)
             mesh = s.scene.add_mesh_simple(
                 f"/bodies/{b}", sc.vertices(b).astype(np.float32), faces,
-                color=body_color(sc.spec["body"][b], b), flat_shading=len(faces) < 2000, side="double",
+                color=body_color(sc.spec["body"][b], b), flat_shading=_faceted(sc.vertices(b), faces), side="double",
                 cast_shadow=self.shadows, receive_shadow=self.shadows)
             self._bind_pointer(mesh, b)
             self.meshes.append(mesh)
@@ -401,10 +417,11 @@ class Viewer(ViserApp):
             what = (f"{m.n_render_vertices:,} vertices · {m.n_tets:,} tets · {m.n_modes} modes · "
                     f"{'anchored' if sc.anchored[0] else 'free'}")
         else:
-            what = f"{sc.n_bodies} bodies · {len(sc.collision.grounds)} grounds"
-        g.add_markdown(f"**{self.title}** · {what} · dt {c.dt:g} s\n\n**Drag** a body to pull it (let go to "
-                       "throw a free one); a **click** pokes it; **shift-click** pins a point (click a pin to "
-                       "remove it).")
+            ng = len(sc.collision.grounds)
+            what = f"{sc.n_bodies} bodies · {ng} ground{'' if ng == 1 else 's'}"
+        hint = self.hint or ("**Drag** a body to pull it (let go to throw a free one); a **click** pokes it; "
+                             "**shift-click** pins a point (click a pin to remove it).")
+        g.add_markdown(f"**{self.title}** · {what} · dt {c.dt:.3g} s\n\n{hint}")
         n_top = max(c.n_modes) if c.n_modes else 0
         h = self.gui = {}
         with g.add_folder("Simulation"):
