@@ -589,10 +589,18 @@ class Viewer(ViserApp):
             need = 1.2 * radius / math.sin(math.atan(min(t_v, t_h)))
             new_look = centre
             new_pos = new_look + back / dist * max(dist, need)
-            with client.atomic():
-                # (viser's position setter carries look_at along: set look_at after it)
-                cam.position = tuple(float(x) for x in new_pos)
-                cam.look_at = tuple(float(x) for x in new_look)
+            with self._clients_lock:
+                live = client.client_id in self._clients
+            if not live:
+                continue                                     # it left meanwhile
+            with warnings.catch_warnings():
+                # a client that leaves between the check and the send only makes viser warn that the
+                # message will not be delivered: nothing to do about it
+                warnings.simplefilter("ignore", UserWarning)
+                with client.atomic():
+                    # (viser's position setter carries look_at along: set look_at after it)
+                    cam.position = tuple(float(x) for x in new_pos)
+                    cam.look_at = tuple(float(x) for x in new_look)
             self.camera_moves += 1
 
     def _update_stats(self) -> None:
