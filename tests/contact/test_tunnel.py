@@ -31,6 +31,7 @@ from .helpers import box, scene
 
 PLATE = "box:0.3,0.3,0.02:3,3,1"        # 2 cm thick
 CUBE = "box:0.04,0.04,0.04:2,2,2"       # 4 cm
+PLATE_HALF = 0.01                       # the plate's half thickness [m]
 # The cube's elastic eigenvalues come in pairs (its mesh is symmetric about the main diagonal):
 # 4.96e9 x2, 5.27e9, 5.29e9 x2, 5.50e9 x2.  Its model in the impacts below keeps whole pairs, 5 modes:
 # 6 would keep one vector of the pair at 5.50e9, and which one is round-off's choice (the BLAS
@@ -73,12 +74,17 @@ def test_thin_plates_collide_beyond_both_thicknesses_per_step(speed):
     assert sc.body_velocities[1, 2] - sc.body_velocities[0, 2] >= -1e-6          # and no longer approaches
 
 
-def _cube_at_plate(v_normal, v_tangent, tilt_deg, swept=True, steps=25, offset=0.0):
+def _cube_at_plate(v_normal, v_tangent, tilt_deg, swept=True, steps=25, offset=0.0, record=None):
     """A 4 cm cube shot at a 2 cm plate tilted by tilt_deg about x, with velocity v_normal [m/s]
     into it and v_tangent along it (x), aimed to touch the plate's centre (shifted by `offset` [m]
     along the normal) 0.4 ms after the start.  Stiff bodies (1 GPa: waves at 1000 m/s, well above
     the impact speeds), frictionless, no gravity, no ground.  Returns (scene, its plate normals and
-    the cube's heights over the plate's mid-plane at each step's end, back-ups, momenta)."""
+    the cube's heights over the plate's mid-plane at each step's end, back-ups, momenta).  A dict
+    `record` gets, per step's end, "depth": how far the cube's deepest surface vertex is below the
+    plate's near face (its signed distance to the plate's mid-plane, less the half thickness,
+    negated: > 0 inside), "plate_flex": the plate's largest elastic displacement, and
+    "penetration": the step's max_penetration; and "energy0", "momentum0": the total energy and
+    the cube's momentum at the start."""
     q = quat.from_rotation_vector(np.array([np.radians(tilt_deg), 0.0, 0.0]))
     R = quat.to_matrix(q)
     n, t = R @ [0, 0, 1.0], R @ [1.0, 0, 0]
@@ -90,29 +96,64 @@ def _cube_at_plate(v_normal, v_tangent, tilt_deg, swept=True, steps=25, offset=0
     sc = Scene.from_dict(scene(bodies, ground=False, gravity=[0, 0, 0], dt=DT))
     sc.world = dataclasses.replace(sc.world, swept=swept)
     momenta, heights, backups = [sc.masses @ sc.body_velocities], [], 0
+    if record is not None:
+        record.update(depth=[], plate_flex=[], penetration=[], energy0=sc.energy(),
+                      momentum0=sc.masses[1] * sc.body_velocities[1])
     for _ in range(steps):
         sc.step()
         backups += sc.info.n_backups
         normal = quat.to_matrix(sc.body_orientations[0]) @ [0, 0, 1.0]
         heights.append(normal @ (sc.body_positions[1] - sc.body_positions[0]))
         momenta.append(sc.masses @ sc.body_velocities)
+        if record is not None:
+            d = (sc.surface_positions(1) - sc.body_positions[0]) @ normal
+            record["depth"].append(PLATE_HALF - float(d.min()))
+            record["plate_flex"].append(float(np.abs(sc.displacements(0)).max()))
+            record["penetration"].append(sc.info.max_penetration)
     return sc, np.array(heights), backups, np.array(momenta)
 
 
 @pytest.mark.parametrize("v_normal,v_tangent,tilt", [(250, 0, 0), (200, 100, 30), (300, -50, 75),
                                                      (150, 150, 120)])
 def test_fast_cube_bounces_off_a_thin_plate_at_an_angle(v_normal, v_tangent, tilt):
-    # 150-300 mm a step into 2 cm of plate (face on, then sideways into tilted plates): without
-    # the swept test the cube ends up far behind the plate
-    _, heights, _, _ = _cube_at_plate(v_normal, v_tangent, tilt, swept=False)
-    assert heights[-1] < -1.0
-    sc, heights, backups, _ = _cube_at_plate(v_normal, v_tangent, tilt)
+    # 150-300 mm a step into 2 cm of plate (face on, then sideways into tilted plates).  Physical
+    # bounds, not a trajectory: the impact's details (which corner leads, how fast the cube spins
+    # afterwards: up to ~1400 rad/s) turn on round-off, what a caught impact must do does not.
+    q = quat.from_rotation_vector(np.array([np.radians(tilt), 0.0, 0.0]))
+    n0 = quat.to_matrix(q) @ [0, 0, 1.0]                  # the plate's normal at the start
+
+    # without the swept test the cube ends up far behind the plate: every bound below on depth fails
+    rec = {}
+    _, heights, _, _ = _cube_at_plate(v_normal, v_tangent, tilt, swept=False, record=rec)
+    assert heights[-1] < -1.0 and max(rec["depth"]) > 1.0
+
+    rec = {}
+    sc, heights, backups, _ = _cube_at_plate(v_normal, v_tangent, tilt, record=rec)
+    tol = sc.world.penetration_tolerance                  # 69 um here (1e-3 of the smallest body size)
     assert backups >= 1
-    # never through the plate: the cube's centre stays the two half widths above its mid-plane
-    # (less the penetration tolerance), and at the end it moves away from the plate
-    assert heights.min() >= 0.03 - 2 * sc.world.penetration_tolerance
+    # no vertex of the cube ever gets deeper into the plate than ten times the penetration
+    # tolerance (0.7 mm, a thirtieth of the plate's thickness; seen: 7.8 tol at most, from a corner
+    # of the spinning cube), counted from the plate's rest surface plus its own flexing (up to 1 mm)
+    depth, flex = np.array(rec["depth"]), np.array(rec["plate_flex"])
+    assert np.all(depth <= flex + 10 * tol), (depth - flex).max() / tol
+    assert max(rec["penetration"]) <= 10 * tol
+    # and so the centre stays a half width above the near face, less that depth
+    assert heights.min() >= 0.03 - flex.max() - 10 * tol
+    # rebound: the relative normal velocity reverses, with a restitution 0 < e <= 1 (seen 0.01-0.32)
     normal = quat.to_matrix(sc.body_orientations[0]) @ [0, 0, 1.0]
-    assert normal @ (sc.body_velocities[1] - sc.body_velocities[0]) > 0
+    e = normal @ (sc.body_velocities[1] - sc.body_velocities[0]) / v_normal
+    assert 0.0 < e <= 1.0
+    # energy: no gravity, no ground, so the kinetic energy at the end plus the elastic energy left
+    # (the modes' damping takes most) is at most the kinetic energy before (seen: 3-43 % of it)
+    assert sc.energy() <= rec["energy0"] * (1 + 1e-6)
+    # friction: frictionless (mu = 0), so the cube's momentum change along the plate is only what
+    # contact normals off the plate's normal give: those of a corner of the (slightly tumbling)
+    # cube's faces or of the flexing plate, within 8.6 degrees (sin = 0.15; seen 0.009-0.10)
+    dp = sc.masses[1] * sc.body_velocities[1] - rec["momentum0"]
+    dp_n = dp @ n0
+    dp_t = np.linalg.norm(dp - dp_n * n0)
+    mu = 0.0
+    assert dp_n > 0 and dp_t <= mu * dp_n + 0.15 * dp_n
 
 
 def test_momentum_is_conserved_across_a_caught_impact():
