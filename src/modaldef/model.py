@@ -2,11 +2,20 @@
 
 The file is a plain ``.npz`` (numpy zip of arrays) read with ``allow_pickle=False``: no code runs
 on load.  Scalars and records (options, provenance, culling) are stored as a JSON string.
+
+Versions: the header's ``format_version`` is 1, the only version any modaldef has written (the
+arrays and header keys have not changed since the first writer).  Another version (none, 0, a newer
+one, a string) is refused with a :class:`ModelFileError` naming the version found, the version read
+and the fix: re-run ``modaldef precompute`` on the source mesh (named when the header's provenance
+gives it).  One mechanical migration: version 1 files written before models recorded their up axis
+(``meta["up"]``) are read as z-up, which is what the modaldef that wrote them assumed, with a
+:class:`ModaldefWarning` saying how to record it.
 """
 from __future__ import annotations
 
 import json
 import os
+import warnings
 import zipfile
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -14,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from .errors import ModelFileError
+from .errors import ModaldefWarning, ModelFileError
 from .fileio import atomic_savez
 
 FORMAT_NAME = "modaldef-model"
@@ -172,8 +181,10 @@ class ModalModel:
         path = Path(path)
         if path.suffix != ".npz":
             path = path.with_name(path.name + ".npz") if path.suffix == "" else path
+        meta = dict(self.meta)
+        meta.setdefault("up", "z")          # the axis it is read with (files without one are z-up)
         header = {"format": FORMAT_NAME, "format_version": FORMAT_VERSION, "mass": float(self.mass),
-                  "volume": float(self.volume), "mass_rule": self.mass_rule, "meta": self.meta}
+                  "volume": float(self.volume), "mass_rule": self.mass_rule, "meta": meta}
         arrays = {name: np.ascontiguousarray(getattr(self, name)) for name in _ARRAYS}
         return atomic_savez(path, {"header": np.array(json.dumps(header)), **arrays})
 
@@ -210,10 +221,7 @@ def load(path: str | os.PathLike) -> ModalModel:
                 raise ModelFileError(f"'{path}': the header is not a JSON object; the file is corrupt")
             if header.get("format") != FORMAT_NAME:
                 raise ModelFileError(f"'{path}' is not a modaldef model (format {header.get('format')!r})")
-            ver = header.get("format_version")
-            if ver != FORMAT_VERSION:
-                raise ModelFileError(f"'{path}' has model format version {ver}, this modaldef reads version "
-                                     f"{FORMAT_VERSION}; re-run `modaldef precompute` on the source mesh")
+            _check_version(path, header)
             missing = [k for k in _ARRAYS if k not in data.files]
             if missing:
                 raise ModelFileError(f"'{path}' is missing arrays {missing}: the file is truncated or "
@@ -241,7 +249,48 @@ def load(path: str | os.PathLike) -> ModalModel:
             raise ModelFileError(f"'{path}' is corrupt or truncated ({type(exc).__name__}: {_short(exc)}); "
                                  "re-create it with `modaldef precompute`") from None
     arrays, scalars = _check_model(path, arrays, header)
+    _migrate(path, scalars["meta"])
     return ModalModel(**arrays, **scalars)
+
+
+def _source_mesh(header: dict) -> str | None:
+    """The source mesh (or built-in shape) the header's provenance names, if any."""
+    meta = header.get("meta")
+    prov = meta.get("provenance") if isinstance(meta, dict) else None
+    src = prov.get("input") if isinstance(prov, dict) else None
+    return src if isinstance(src, str) and src else None
+
+
+def _check_version(path: Path, header: dict) -> None:
+    """Refuse any format version but FORMAT_VERSION, naming the one found, the one read and the fix."""
+    ver = header.get("format_version")
+    if type(ver) is int and ver == FORMAT_VERSION:
+        return
+    src = _source_mesh(header)
+    redo = (f"re-run `modaldef precompute {src}` (the source mesh this model was made from, per its "
+            f"provenance) with the options it was made with" if src is not None else
+            "re-run `modaldef precompute` on the source mesh")
+    if "format_version" not in header:
+        found = "no format_version in its header"
+    elif type(ver) is int and ver > FORMAT_VERSION:
+        found = f"model format version {ver}, newer than this modaldef's (written by a later modaldef)"
+        redo = f"upgrade modaldef, or {redo}"
+    elif type(ver) is int:
+        found = f"model format version {ver}, older than any modaldef wrote (the first was {FORMAT_VERSION})"
+    else:
+        found = f"model format version {ver!r}, not an integer"
+    raise ModelFileError(f"'{path}' has {found}; this modaldef reads model format version {FORMAT_VERSION}: "
+                         f"{redo}")
+
+
+def _migrate(path: Path, meta: dict) -> None:
+    """Mechanical migrations of version 1 files (in place on the loaded meta), each with a warning."""
+    if "up" not in meta:
+        meta["up"] = "z"
+        warnings.warn(f"'{path}' was written before model files recorded their up axis: read as z-up, as "
+                      "the modaldef that wrote it assumed (migrated in memory only).  To record it, re-save "
+                      "the model (`modaldef.load(path).save(path)`) or re-run `modaldef precompute` "
+                      "with `--up`", ModaldefWarning, stacklevel=3)
 
 
 def _short(exc: BaseException) -> str:
@@ -325,6 +374,21 @@ def _check_model(path: Path, a: dict, header: dict) -> tuple[dict, dict]:
         raise bad(f"mass rule {scalars['mass_rule']!r} is not one of {', '.join(MASS_RULES)}")
     if not isinstance(scalars["meta"], dict):
         raise bad("the header's meta is not a JSON object")
+    if scalars["meta"].get("up", "z") not in ("x", "y", "z"):
+        raise bad(f"the up axis {scalars['meta']['up']!r} is not one of x, y, z")
+    fixed = a["fixed_nodes"]
+    if k and fixed.size:
+        rows = (3 * fixed[:, None] + np.arange(3)).ravel()
+        moved = np.abs(a["modes"][rows]).max()
+        if moved > 1e-9 * max(float(np.abs(a["modes"]).max()), 1e-300):
+            i = int(fixed[np.argmax(np.abs(a["modes"][rows]).reshape(len(fixed), -1).max(axis=1))])
+            raise bad(f"the modes move fixed node {i} (|W| = {moved:.3g} there; fixed nodes' rows are zero)")
+    if nv:
+        off = np.abs(a["render_bary"].sum(axis=1) - 1.0)
+        if off.max() > 1e-6:
+            i = int(np.argmax(off))
+            raise bad(f"render vertex {i}'s barycentric weights sum to {float(a['render_bary'][i].sum()):.6g}, "
+                      "not 1")
 
     # M-orthonormality spot check on the first and last modes: W^T M W = I, with M rebuilt from the
     # stored mesh without assembling it (see _ortho_error)
