@@ -21,6 +21,7 @@ def _run(sc, n, every=1, fn=None):
     return out
 
 
+@pytest.mark.slow
 def test_drop_no_penetration_comes_to_rest_no_energy_gain():
     # frictionless (frictional rest: test_rest.py)
     sc = Scene.from_dict(scene([box([0, 0, 0.4], orientation=[0.96, 0.2, 0.1, 0.0])], friction=0.0,
@@ -78,7 +79,7 @@ def test_sliding_box_decelerates_at_mu_g(model):
     assert abs(a - mu * 9.81) <= 0.02 * mu * 9.81, a
 
 
-@pytest.mark.parametrize("model", ["clamped", "coulomb"])
+@pytest.mark.parametrize("model", ["clamped", pytest.param("coulomb", marks=pytest.mark.slow)])
 def test_box_sticks_on_a_slope_below_atan_mu(model):
     mu = 0.5
     theta = 0.8 * np.arctan(mu)
@@ -105,6 +106,7 @@ def test_box_sticks_on_a_slope_below_atan_mu(model):
     assert np.linalg.norm(sc2.body_positions[0] - p0) > 0.01
 
 
+@pytest.mark.slow
 def test_penalty_and_constraint_agree_on_rest_height():
     heights = {}
     for mode in ("constraint", "penalty"):

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from modaldef.rigid.motion import world_points
 from modaldef.runtime import Scene
@@ -39,6 +40,7 @@ def worst_joint_error(sc, steps: int) -> float:
     return worst
 
 
+@pytest.mark.slow
 def test_ball_joints_hold_points_together():
     sc = hanging_chain()
     size = sc.bodies.bodies[0].size

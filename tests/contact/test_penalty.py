@@ -7,6 +7,7 @@ its third second the box still moved at 0.05-0.3 m/s, its centre height varying 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from modaldef.contact.penalty import FREQ_DT, penalty_defaults, support_compliance
 from modaldef.runtime import Scene
@@ -24,6 +25,7 @@ def _soft_box(contact, position, orientation=(1.0, 0.0, 0.0, 0.0), **kw):
     return Scene.from_dict(scene([body], friction=0.5, contact=contact, dt=DT, **kw))
 
 
+@pytest.mark.slow
 def test_dropped_soft_box_comes_to_rest_with_the_default_penalty():
     # the box of the constraint test resting flat on its face: its rest height
     ref = _soft_box("constraint", [0, 0, 0.1001])

@@ -38,6 +38,7 @@ def _total_energy(sc):
     return float(e["kinetic"].sum() + e["elastic"].sum() + e["potential"].sum())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", ["clamped", "coulomb"])
 @pytest.mark.parametrize("which", ["box", "blob"])
 def test_dropped_body_comes_to_rest_and_gains_no_energy(which, model):

@@ -20,6 +20,7 @@ MAX_SPEED = 1e-5    # [m/s] of the centre of mass at any step (what is left of t
 MAX_DRIFT = 1e-8    # [m/s] mean speed of the centre of mass over the window (the creep)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("slope", [0.0, 0.8])
 def test_soft_box_sticks_without_creep(slope):
     theta = slope * np.arctan(MU)

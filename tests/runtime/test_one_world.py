@@ -31,6 +31,7 @@ def _tip_z(sc: Scene) -> float:
     return float(sc.displacements(0)[tip, 2].mean())
 
 
+@pytest.mark.slow
 def test_box_resting_on_a_clamped_beam_bends_it_as_a_static_fem_solve():
     alone = Scene.from_dict({"dt": 2e-3, "body": [dict(BEAM)]})
     both = Scene.from_dict({"dt": 2e-3, "body": [dict(BEAM), dict(BOX)]})
@@ -93,6 +94,7 @@ def test_a_dragged_free_body_meets_its_target_and_gains_exactly_the_constraint_i
     np.testing.assert_allclose(sc.body_angular_momenta[0], L, rtol=1e-9, atol=1e-14)
 
 
+@pytest.mark.slow
 def test_a_pinned_free_body_swings_below_its_pin_without_gaining_energy():
     sc = _free_box(gravity=(0, 0, -9.81), modes=0)
     p = sc.surface_point(0, [0.1, 0.05, 1.05])

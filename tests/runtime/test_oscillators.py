@@ -159,6 +159,7 @@ def test_zero_order_hold_limit_is_static_deflection():
     assert np.allclose(tr.hold[1], dt * (1 - u / 2 + (u * u - v) / 6), rtol=1e-14, atol=0)
 
 
+@pytest.mark.slow
 def test_energy_over_a_million_steps():
     """Every dt from 1e-5 to 10 s, undamped (constant) and damped (never increasing), really stepped:
     one bank of 140 oscillators (10 eigenvalues x 7 dt x {undamped, Rayleigh}) for 10^6 steps."""
