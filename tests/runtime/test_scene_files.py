@@ -91,8 +91,8 @@ def test_video_is_written(tmp_path):
     reader = imageio_ffmpeg.read_frames(str(out))
     meta = reader.__next__()
     frames = [np.frombuffer(f, np.uint8) for f in reader]
-    assert meta["size"] == (640, 480) and len(frames) >= 3
-    img = frames[0].reshape(480, 640, 3)
+    assert meta["size"] == (960, 540) and len(frames) >= 3
+    img = frames[0].reshape(540, 960, 3)
     assert img.std() > 10          # not a blank frame: ground, body, shading
 
 
@@ -112,3 +112,22 @@ def test_blas_threads_leave_the_result_alone(tmp_path):
     a.step(30)
     b.step(30)
     assert np.allclose(a.body_positions, b.body_positions, rtol=0, atol=1e-12)
+
+
+def test_a_frame_without_a_ground_shows_scale():
+    """No ground: faint grid lines under the bodies (the frame is not a flat background), and a
+    box is drawn flat (its faces in distinct shades), not smoothed into a blob."""
+    from modaldef.export.video import render_frame
+    from modaldef.runtime import Scene
+
+    sc = Scene.from_dict({"gravity": [0, 0, 0], "body": [{"shape": "box:0.2,0.2,0.2:2,2,2", "modes": 4,
+                                                          "color": [0.9, 0.2, 0.1]}]})
+    rec = sc.run(duration=0.02, fps=100)
+    img, _ = render_frame(rec, 0, sc.spec, size=(480, 270))
+    bg = np.array([0.80, 0.86, 0.93]) * 255
+    lower = img[200:260, 20:460].reshape(-1, 3).astype(float)
+    lines = np.linalg.norm(lower - bg, axis=1) > 12
+    assert 0.01 < lines.mean() < 0.6                      # grid lines, not a blank (or a filled) band
+    red = img[(img[:, :, 0] > img[:, :, 2] + 40)]
+    shades = np.unique((red[:, 0] // 8).astype(int))
+    assert len(red) > 200 and len(shades) >= 3            # the box's visible faces in distinct shades

@@ -2,7 +2,8 @@
 
 The renderer is a small painter's-algorithm rasterizer on matplotlib's Agg canvas: perspective
 camera that frames the whole run (or the scene's [camera]), smooth (Gouraud) shading from vertex
-normals with a key and a fill light and a highlight, a checkered ground with soft contact shadows,
+normals (flat for boxes) with a key and a fill light and a highlight, a checkered ground of round-
+sized squares with soft contact shadows (or faint grid lines for scale when there is no ground),
 back faces of closed surfaces culled (open ones lit on both sides), optional force arrows and
 constraint markers.  Frames go to H.264 through imageio-ffmpeg (which ships its own ffmpeg).
 """
@@ -73,26 +74,30 @@ SMOOTH_TRIANGLES = 6000
 def _shade_body(V, F, eye, light, view_dir, base, cam):
     """Projected triangles (k, 3, 2), their depths (k,) and RGB colours (k, 3) of one body:
     Lambert key and fill light plus a Blinn highlight, evaluated at the vertices from their
-    normals and interpolated over the (sub)triangles: Gouraud shading on a painter's canvas.
+    normals and interpolated over the (sub)triangles: Gouraud shading on a painter's canvas
+    (flat, from the face normals, for a surface whose faces meet at sharp edges: a box).
     Closed surfaces cull back faces; open ones (soups, sheets) are lit on both sides."""
     V = np.asarray(V, float)
     F = np.asarray(F)
     vn = vertex_normals(V, F)
     tri = V[F]
     fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    unit = fn / np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-300)
+    faceted = np.median(np.einsum("fj,fkj->fk", unit, vn[F])) < 0.95   # sharp edges (a box): flat
     towards = np.einsum("ij,ij->i", fn, eye - tri.mean(axis=1)) > 0
     if _is_closed(F):
         keep, flip = towards, np.zeros(len(F), bool)
     else:
         keep, flip = np.ones(len(F), bool), ~towards
-    F, flip = F[keep], flip[keep]
+    F, flip, unit = F[keep], flip[keep], unit[keep]
     if not len(F):                                                  # all of it faces away
         return np.zeros((0, 3, 2)), np.zeros(0), np.zeros((0, 3))
     # split coarse meshes: level L puts (L+1)(L+2)/2 sample points per triangle
     level = int(np.clip(np.ceil(np.sqrt(SMOOTH_TRIANGLES / max(len(F), 1))) - 1, 0, 4))
     bary, sub = _subdivision(level)
     P = np.einsum("sk,fkd->fsd", bary, V[F])                      # (f, s, 3) sample positions
-    N = np.einsum("sk,fkd->fsd", bary, vn[F])
+    N = (np.repeat(unit[:, None, :], len(bary), axis=1) if faceted
+         else np.einsum("sk,fkd->fsd", bary, vn[F]))
     N = np.where(flip[:, None, None], -N, N)
     N /= np.maximum(np.linalg.norm(N, axis=2, keepdims=True), 1e-300)
     half = light - view_dir
@@ -143,7 +148,60 @@ def _overlays(ax, rec: dict, i: int, cam) -> None:
         ax.scatter(xy[:, 0], xy[:, 1], s=36, c=[(0.9, 0.1, 0.1)], edgecolors="white", linewidths=0.8, zorder=5)
 
 
-def render_frame(rec: dict, i: int, spec: dict, size=(640, 480), camera=None, fig=None):
+def _nice(x: float) -> float:
+    """1, 2 or 5 times a power of ten, near x > 0 (a cell size a reader can take in)."""
+    e = np.floor(np.log10(x))
+    m = x / 10 ** e
+    return float((1 if m < 1.5 else 2 if m < 3.5 else 5 if m < 7.5 else 10) * 10 ** e)
+
+
+def _length(x: float) -> str:
+    return f"{x * 1e3:g} mm" if x < 0.01 else f"{x * 1e2:g} cm" if x < 1 else f"{x:g} m"
+
+
+_GRID_LOW: dict = {}      # the lowest point of the recording being rendered (not stored in it)
+
+
+def _reference_grid(ax, rec, eye, target, up, fov, w, h, extent, cell) -> None:
+    """A scene without a ground: faint grid lines under the lowest point the bodies reach over the
+    run, across `up`, so that size and height read (it is not a ground: nothing rests on it)."""
+    from matplotlib.collections import LineCollection
+
+    got = _GRID_LOW.get(id(rec))
+    if got is None or got[0] is not rec["time"] or not np.array_equal(got[1], up):
+        n_bodies = len(rec["body_masses"])
+        low = min(float((rec[f"vertices_{b}"].reshape(-1, 3) @ up).min()) for b in range(n_bodies))
+        _GRID_LOW.clear()                                            # one recording at a time
+        _GRID_LOW[id(rec)] = got = (rec["time"], np.array(up, float), low)
+    low = got[2]
+    foot = target + (low - float(target @ up)) * up
+    a = np.cross(up, [1.0, 0, 0]) if abs(up[0]) < 0.9 else np.cross(up, [0, 1.0, 0])
+    a /= np.linalg.norm(a)
+    b = np.cross(up, a)
+    n = 12
+    k = np.arange(-n, n + 1)
+    segs = [(foot + i * cell * a - n * cell * b, foot + i * cell * a + n * cell * b) for i in k]
+    segs += [(foot + i * cell * b - n * cell * a, foot + i * cell * b + n * cell * a) for i in k]
+    segs = np.array(segs)
+    t = np.linspace(0, 1, 9)[None, :, None]                         # split: the near ends must not cross the eye
+    pts = segs[:, :1] + t * (segs[:, 1:] - segs[:, :1])
+    xy, z = _project(pts.reshape(-1, 3), eye, target, up, fov, w, h)
+    xy, z = xy.reshape(len(segs), -1, 2), z.reshape(len(segs), -1)
+    lines, alphas = [], []
+    for s_xy, s_z, s_w in zip(xy, z, pts):
+        for j in range(s_xy.shape[0] - 1):
+            if s_z[j] > 1e-3 and s_z[j + 1] > 1e-3:
+                lines.append(s_xy[j:j + 2])
+                r = np.linalg.norm(0.5 * (s_w[j] + s_w[j + 1]) - foot) / (n * cell)
+                alphas.append(max(0.0, 0.5 * (1 - r)))
+    if lines:
+        colors = np.zeros((len(lines), 4))
+        colors[:, :3] = 0.35
+        colors[:, 3] = alphas
+        ax.add_collection(LineCollection(lines, colors=colors, linewidths=0.8))
+
+
+def render_frame(rec: dict, i: int, spec: dict, size=(960, 540), camera=None, fig=None):
     """One frame as an (height, width, 3) uint8 image."""
     import matplotlib
 
@@ -168,14 +226,18 @@ def render_frame(rec: dict, i: int, spec: dict, size=(640, 480), camera=None, fi
     n_bodies = len(rec["body_masses"])
     bodies = [(rec[f"vertices_{b}"][i], rec[f"faces_{b}"]) for b in range(n_bodies)]
     extent = max(np.linalg.norm(eye - target), 1e-3)
+    cell = _nice(2.5 * extent / 24)
+    grounds = list(zip(rec.get("ground_points", []), rec.get("ground_normals", [])))
+    if not grounds:
+        _reference_grid(ax, rec, eye, target, up, fov, w, h, extent, cell)
     # ground: a checkerboard around the target's foot on each plane
-    for gp, gn in zip(rec.get("ground_points", []), rec.get("ground_normals", [])):
+    for gp, gn in grounds:
         gn = gn / np.linalg.norm(gn)
         foot = target - np.dot(target - gp, gn) * gn
         a = np.cross(gn, [1.0, 0, 0]) if abs(gn[0]) < 0.9 else np.cross(gn, [0, 1.0, 0])
         a /= np.linalg.norm(a)
         b = np.cross(gn, a)
-        n_tiles, cell = 24, 2.5 * extent / 24
+        n_tiles = 24
         ii, jj = np.meshgrid(np.arange(-n_tiles // 2, n_tiles // 2), np.arange(-n_tiles // 2, n_tiles // 2))
         ii, jj = ii.ravel(), jj.ravel()
         corners = np.stack([foot + (ii + di)[:, None] * cell * a + (jj + dj)[:, None] * cell * b
@@ -221,6 +283,8 @@ def render_frame(rec: dict, i: int, spec: dict, size=(640, 480), camera=None, fi
     caption = (spec or {}).get("caption")
     ax.text(8, h - 18, caption if caption is not None else f"t = {rec['time'][i]:.2f} s", fontsize=10,
             color=(0.2, 0.2, 0.25))
+    ax.text(w - 8, 8, f"{'squares' if grounds else 'grid'}: {_length(cell)}", fontsize=8, ha="right",
+            color=(0.35, 0.35, 0.4))
     fig.canvas.draw()
     img = np.asarray(fig.canvas.buffer_rgba())[:, :, :3].copy()
     return img, fig
@@ -234,7 +298,7 @@ def write_video(path, rec: dict, spec: dict | None = None, progress: bool = Fals
         raise ModaldefError("writing .mp4 needs the 'imageio-ffmpeg' package (pip install imageio-ffmpeg)") from exc
     path = Path(path)
     vid = (spec or {}).get("video", {})
-    size = size or (int(vid.get("width", 640)) // 2 * 2, int(vid.get("height", 480)) // 2 * 2)
+    size = size or (int(vid.get("width", 960)) // 2 * 2, int(vid.get("height", 540)) // 2 * 2)
     t = rec["time"]
     fps = float(1.0 / np.median(np.diff(t))) if len(t) > 1 else 30.0
     camera = _camera(rec, spec or {})

@@ -36,7 +36,7 @@ JOINT = {"bodies": None, "point": None}
 PIN = {"body": None, "point": None, "release": None}
 DRAG = {"body": None, "point": None, "path": None, "release": None}
 CAMERA = {"position": None, "target": None, "fov": 40.0, "up": None}
-VIDEO = {"width": 640, "height": 480, "shadows": True}
+VIDEO = {"width": 960, "height": 540, "shadows": True}
 CONTACT_MODES = ("constraint", "penalty")
 FRICTION_MODELS = ("clamped", "coulomb")
 
