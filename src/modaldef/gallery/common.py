@@ -116,16 +116,7 @@ def record_scene(scene, n_steps: int, every: int, before=None, after=None) -> tu
             after(scene, k)
         if (k + 1) % every == 0 or k + 1 == n_steps:
             frames.append(scene.frame())
-    rec = {"time": np.array([f["time"] for f in frames]), "body_masses": scene.masses,
-           "body_anchored": scene.anchored}
-    for key in frames[0]:
-        if key != "time":
-            rec[key] = np.array([f[key] for f in frames])
-    for b in range(scene.n_bodies):
-        rec[f"faces_{b}"] = scene.faces(b)
-    rec["ground_points"] = np.array([g.point for g in scene.collision.grounds]).reshape(-1, 3)
-    rec["ground_normals"] = np.array([g.normal for g in scene.collision.grounds]).reshape(-1, 3)
-    return rec, timer.seconds
+    return scene.recording(frames), timer.seconds
 
 
 def summary(name: str, run: Run, quick: bool) -> dict:

@@ -902,6 +902,12 @@ class Scene:
                         callback(self)
         if bar is not None:
             bar.close()
+        return self.recording(frames)
+
+    def recording(self, frames: list) -> dict:
+        """The arrays of a run (the .npz output's keys, docs/scenes.md) from a list of frame()s:
+        per-frame arrays stacked (F, ...), plus the bodies' masses, inertias, anchoring and faces
+        and the grounds."""
         out = {"time": np.array([f["time"] for f in frames]), "body_masses": self.masses,
                "body_inertias": self.inertias, "body_anchored": self.anchored}
         for key in frames[0]:
