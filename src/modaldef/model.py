@@ -54,6 +54,8 @@ class ModalModel:
     render_tet (n_render_vertices,) and render_bary (n_render_vertices, 4): each render vertex
     is sum_a bary[a] * node(tets[render_tet, a]) (also for the displaced shape).
     meta: mass_rule, culling record, options, provenance, timings.
+    render_face_uv (n_faces, 3, 2) or None: texture coordinates per face corner (glTF's
+    convention: origin at the image's top left), where the input surface had them.
     """
 
     rest_positions: np.ndarray
@@ -79,6 +81,7 @@ class ModalModel:
     render_bary: np.ndarray
     mass_rule: str = "consistent"
     meta: dict = field(default_factory=dict)
+    render_face_uv: np.ndarray | None = None
 
     def __post_init__(self):
         for f in fields(self):
@@ -186,6 +189,8 @@ class ModalModel:
         header = {"format": FORMAT_NAME, "format_version": FORMAT_VERSION, "mass": float(self.mass),
                   "volume": float(self.volume), "mass_rule": self.mass_rule, "meta": meta}
         arrays = {name: np.ascontiguousarray(getattr(self, name)) for name in _ARRAYS}
+        if self.render_face_uv is not None:
+            arrays["render_face_uv"] = np.ascontiguousarray(self.render_face_uv, np.float64)
         return atomic_savez(path, {"header": np.array(json.dumps(header)), **arrays})
 
 
@@ -235,6 +240,11 @@ def load(path: str | os.PathLike) -> ModalModel:
                     raise ModelFileError(f"'{path}': array '{k}' has {a.ndim} dimensions, expected {rank}; "
                                          "the file is corrupt")
                 arrays[k] = a
+            if "render_face_uv" in data.files:                    # optional: textured inputs only
+                uv = data["render_face_uv"]
+                if uv.dtype == object:
+                    raise ModelFileError(f"'{path}': array 'render_face_uv' holds Python objects; refusing to load it")
+                arrays["render_face_uv"] = uv
         except ModelFileError:
             raise
         except MemoryError:
@@ -340,6 +350,14 @@ def _check_model(path: Path, a: dict, header: dict) -> tuple[dict, dict]:
         raise bad(f"rigid_modes have shape {a['rigid_modes'].shape}, expected (3*{n}, n_rigid)")
     if a["render_faces"].shape[1:] != (3,):
         raise bad(f"render_faces have shape {a['render_faces'].shape}, expected (n_faces, 3)")
+    if "render_face_uv" in a:
+        uv = a["render_face_uv"]
+        if uv.shape != (len(a["render_faces"]), 3, 2) or uv.dtype.kind not in "fiu":
+            raise bad(f"render_face_uv has shape {uv.shape} ({uv.dtype}), expected ({len(a['render_faces'])}, 3, 2) "
+                      "numbers")
+        a["render_face_uv"] = np.asarray(uv, np.float64)
+        if not np.all(np.isfinite(a["render_face_uv"])):
+            raise bad("render_face_uv has NaN or infinite texture coordinates")
     for name, shape in shapes.items():
         if a[name].shape != shape:
             raise bad(f"array '{name}' has shape {a[name].shape}, expected {shape}")

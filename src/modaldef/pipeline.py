@@ -223,9 +223,13 @@ def precompute(source, *, young: float = DEFAULTS["young"], poisson: float = DEF
         nodes, tets = vol.nodes, vol.tets
 
     with prog.stage("render embedding"):
+        face_uv = None
         if surface is not None:
             render_vertices = surface.vertices
             render_faces = surface.faces
+            face_uv = surface.extra.get("face_uv")
+            if face_uv is not None and np.shape(face_uv) != (len(render_faces), 3, 2):
+                face_uv = None                              # not this surface's (edited after reading)
             render_tet, render_bary = locate_points(nodes, tets, render_vertices)
         else:
             faces = boundary_faces(tets)
@@ -317,6 +321,7 @@ def precompute(source, *, young: float = DEFAULTS["young"], poisson: float = DEF
             damping=np.asarray(opts["damping"], float), render_vertices=np.ascontiguousarray(render_vertices, float),
             render_faces=np.ascontiguousarray(render_faces, np.int64), render_tet=render_tet,
             render_bary=render_bary, mass_rule=opts["mass"],
+            render_face_uv=None if face_uv is None else np.ascontiguousarray(face_uv, float),
             meta={"culling": {"computed": int(len(res.eigenvalues)), "kept": int(len(keep)), "culled": record},
                   "options": options, "provenance": provenance, "timings_s": prog.times, "up": up},
         )

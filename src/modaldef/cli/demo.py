@@ -89,7 +89,8 @@ def demo_models(cache_dir: Path | None = None, rebuild: bool = False):
 
     def make_spot(path):
         surf = spot_surface()
-        surf = type(surf)(surf.vertices * (SPOT_HEIGHT / surf.vertices[:, 2].max()), surf.faces, source=surf.source)
+        surf = type(surf)(surf.vertices * (SPOT_HEIGHT / surf.vertices[:, 2].max()), surf.faces, source=surf.source,
+                          extra=surf.extra)
         return precompute(surf, output=path, progress=True,
                           fix_box=[(-10.0, -10.0, -10.0, 10.0, 10.0, SPOT_CLAMP * SPOT_HEIGHT)], **SPOT_OPTIONS)
 

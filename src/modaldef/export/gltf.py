@@ -1,7 +1,8 @@
 """glTF 2.0 export: a model's render surface with one morph target per elastic mode, and a
 simulated scene as one animated file.
 
-Model (``write_model_gltf``): one mesh (POSITION, NORMAL, triangle indices) whose morph target k
+Model (``write_model_gltf``): one mesh (POSITION, NORMAL, TEXCOORD_0 where the model has texture
+coordinates, triangle indices) whose morph target k
 holds the render-vertex displacement of a unit modal coordinate of mode k [m] (float32), i.e. the
 rows of ``model.render_basis()``.  ``mesh.extras.targetNames`` names them ``mode_01``...;
 ``mesh.extras.modaldef`` carries what a player needs to run the exact oscillators (eigenvalues,
@@ -118,14 +119,28 @@ class GltfBuilder:
         return len(self.doc["materials"]) - 1
 
     def mesh(self, positions: np.ndarray, faces: np.ndarray, material: int, targets=(), sparse: str = "auto",
-             name: str = "", extras: dict | None = None, weights: bool = True) -> tuple[int, int]:
+             name: str = "", extras: dict | None = None, weights: bool = True,
+             face_uv: np.ndarray | None = None) -> tuple[int, int]:
         """A triangle mesh: positions (n, 3), faces (m, 3) int, targets (k, n, 3) displacements;
         weights: store default (zero) weights on the mesh (leave them out where every node that uses
-        it has its own).  Returns (mesh index, number of targets stored sparse)."""
+        it has its own); face_uv (m, 3, 2): texture coordinates per face corner (TEXCOORD_0: glTF
+        keeps them per vertex, so vertices are split where the corners that share them differ, at
+        the texture's seams; extras["modaldef"]["render_vertex"] then gives each glTF vertex's
+        render vertex).  Returns (mesh index, number of targets stored sparse)."""
         P = np.asarray(positions, dtype=np.float32)
         F = np.asarray(faces, dtype=np.int64)
+        N = vertex_normals(P, F)                     # of the unsplit surface: no creases at the seams
+        uv = None
+        if face_uv is not None:
+            src, uv, F = split_at_seams(F, np.asarray(face_uv, np.float64))
+            P, N = P[src], N[src]
+            targets = [np.asarray(d)[src] for d in targets] if len(targets) else targets
+            if extras is not None and isinstance(extras.get("modaldef"), dict):
+                extras["modaldef"]["render_vertex"] = src.tolist()
         attrs = {"POSITION": self.accessor(P, "VEC3", ARRAY_BUFFER, minmax=True),
-                 "NORMAL": self.accessor(vertex_normals(P, F), "VEC3", ARRAY_BUFFER)}
+                 "NORMAL": self.accessor(N, "VEC3", ARRAY_BUFFER)}
+        if uv is not None:
+            attrs["TEXCOORD_0"] = self.accessor(uv.astype(np.float32), "VEC2", ARRAY_BUFFER)
         # uint16 indices while no index reaches 65535 (the primitive-restart value)
         itype = np.uint16 if len(P) <= 65535 else np.uint32
         prim = {"attributes": attrs, "indices": self.accessor(F.reshape(-1).astype(itype), "SCALAR",
@@ -208,6 +223,20 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     return path
 
 
+def split_at_seams(F: np.ndarray, face_uv: np.ndarray):
+    """Per-vertex texture coordinates from per-corner ones: F (m, 3) faces, face_uv (m, 3, 2).
+    Returns (src (n',) the original vertex of each new vertex, uv (n', 2), faces (m, 3) into the
+    new vertices).  A vertex whose corners all carry the same coordinates stays one vertex (the
+    new vertices keep the order of their first corner)."""
+    keys = np.concatenate([F.reshape(-1, 1).astype(np.float64), face_uv.reshape(-1, 2)], axis=1)
+    uniq, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    src = F.reshape(-1)[first[order]]
+    return src, uniq[order, 1:], rank[inverse.reshape(-1)].reshape(F.shape)
+
+
 def vertex_normals(P: np.ndarray, F: np.ndarray) -> np.ndarray:
     """(n, 3) float32 unit area-weighted vertex normals of triangles F (m, 3) over P (n, 3); +z for
     a vertex on no (or only degenerate) triangles (glTF requires unit normals)."""
@@ -271,7 +300,8 @@ def model_gltf(model, n_modes: int | None = None, sparse: str = "auto", color=(0
     names = target_names(k)
     extras = {"targetNames": names, "modaldef": modal_extras(model, k)}
     mesh, n_sparse = g.mesh(model.render_vertices, model.render_faces, g.material(color, "body"),
-                            model_targets(model, k) if k else (), sparse, name="modal body", extras=extras)
+                            model_targets(model, k) if k else (), sparse, name="modal body", extras=extras,
+                            face_uv=model.render_face_uv)
     extras["modaldef"]["sparse_targets"] = n_sparse
     g.root([g.node(name="body", mesh=mesh)])
     return g
@@ -324,7 +354,8 @@ def scene_gltf(scene, rec: dict, sparse: str = "auto") -> GltfBuilder:
             extras["modaldef"]["gamma"] = [float(v) for v in body.gamma]   # what the scene ran
             meshes[key], _ = g.mesh(body.render_rest, body.faces, g.material(color, body.name or f"body {b}"),
                                     targets, sparse, name=body.name or f"body {b}", extras=extras,
-                                    weights=False)   # each body's node has its own
+                                    weights=False,   # each body's node has its own
+                                    face_uv=getattr(body.model, "render_face_uv", None))
         pos = np.asarray(rec["body_positions"][:, b], float)
         quat = _xyzw(rec["body_orientations"][:, b])
         z = np.asarray(rec[f"modal_coordinates_{b}"], float).reshape(len(times), k)

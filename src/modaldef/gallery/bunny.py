@@ -36,7 +36,8 @@ def spot_surface():
     v = np.asarray(m.vertices, float)[:, [2, 0, 1]]            # (z, x, y) -> (x, y, z): z up, a rotation
     v -= [0.5 * (v[:, 0].min() + v[:, 0].max()), 0.5 * (v[:, 1].min() + v[:, 1].max()), v[:, 2].min()]
     v *= HEIGHT / v[:, 2].max()
-    return SurfaceMesh(v, np.asarray(m.faces), source="spot (Keenan Crane, public domain)")
+    # (extra keeps the texture coordinates per face corner: a rotation and a scale do not move them)
+    return SurfaceMesh(v, np.asarray(m.faces), source="spot (Keenan Crane, public domain)", extra=dict(m.extra))
 
 
 def build(quick: bool, timer: Timer, modes: int | None = None):

@@ -540,10 +540,62 @@ def _read_surface(path: Path) -> SurfaceMesh:
     vertices = np.ascontiguousarray(np.concatenate(verts))
     faces = np.ascontiguousarray(np.concatenate(faces))
     extra = {"format": ext[1:]}
+    uv = _obj_face_uvs(path, faces) if ext == ".obj" else _gltf_face_uvs(parts)
+    if uv is not None:
+        extra["face_uv"] = uv
     if ext == ".stl":
         vertices, faces, n_in = _merge_identical(vertices, faces)
         extra["stl_corners_merged"] = n_in - vertices.shape[0]
     return SurfaceMesh(vertices, faces, source=str(path), extra=extra)
+
+
+def _obj_face_uvs(path: Path, faces: np.ndarray) -> np.ndarray | None:
+    """(n_faces, 3, 2) texture coordinates per face corner of an OBJ file (`vt` and `f v/vt`),
+    converted to glTF's convention (v from the image's top: 1 - v), or None when the file has
+    none or its faces do not match `faces` (the triangles trimesh read, in order)."""
+    vt, corners, pos = [], [], []
+    try:
+        with open(path, "rb") as fh:
+            for raw in fh:
+                if raw.startswith(b"vt "):
+                    vt.append([float(x) for x in raw.split()[1:3]])
+                elif raw.startswith(b"v "):
+                    pos.append(None)
+                elif raw.startswith(b"f "):
+                    toks = [t.split(b"/") for t in raw.split()[1:]]
+                    if any(len(t) < 2 or not t[1] for t in toks):
+                        return None                            # a face without texture coordinates
+                    v = [int(t[0]) for t in toks]
+                    t_ = [int(t[1]) for t in toks]
+                    for k in range(1, len(v) - 1):             # polygons as fans, as trimesh splits them
+                        corners.append(((v[0], t_[0]), (v[k], t_[k]), (v[k + 1], t_[k + 1])))
+    except (OSError, ValueError, IndexError):
+        return None
+    if not vt or len(corners) != len(faces):
+        return None
+    c = np.array(corners, np.int64)                            # (n_faces, 3, 2): (v, vt), 1-based or negative
+    nv, nt = len(pos), len(vt)
+    vi = np.where(c[..., 0] > 0, c[..., 0] - 1, nv + c[..., 0])
+    ti = np.where(c[..., 1] > 0, c[..., 1] - 1, nt + c[..., 1])
+    if not np.array_equal(vi, faces) or ti.min() < 0 or ti.max() >= nt:
+        return None
+    uv = np.asarray(vt, np.float64)[ti]
+    uv[..., 1] = 1.0 - uv[..., 1]
+    return uv
+
+
+def _gltf_face_uvs(parts) -> np.ndarray | None:
+    """(n_faces, 3, 2) texture coordinates per face corner of glTF/GLB meshes (trimesh's per-vertex
+    `visual.uv`, which trimesh stores with v from the bottom: flipped back to glTF's), or None."""
+    out = []
+    for g in parts:
+        uv = getattr(getattr(g, "visual", None), "uv", None)
+        if uv is None or len(uv) != len(g.vertices):
+            return None
+        uv = np.asarray(uv, np.float64).copy()
+        uv[:, 1] = 1.0 - uv[:, 1]
+        out.append(uv[np.asarray(g.faces)])
+    return np.ascontiguousarray(np.concatenate(out)) if out else None
 
 
 def _merge_identical(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
