@@ -55,6 +55,17 @@ def project(cam, points):
     return uv, pc[:, 2]
 
 
+def dismiss_notice(page, timeout: float = 5.0) -> bool:
+    """Close viser's "Software WebGL rendering detected" notice, which appears over the view's
+    top-left corner a moment after the page loads (a user with a GPU never sees it): pixels sampled
+    there would read the notice instead of the scene, depending on when it appeared."""
+    notice = page.locator(".mantine-Notification-closeButton")
+    if wait_for(lambda: notice.count() > 0, timeout=timeout):
+        notice.first.click()
+        return True
+    return False
+
+
 def screenshot(page, name):
     from PIL import Image
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from .test_browser import ARGS, CHROMIUM, project, screenshot, sync_api, wait_for
+from .test_browser import ARGS, CHROMIUM, dismiss_notice, project, screenshot, sync_api, wait_for
 
 EXAMPLES = sorted((Path(__file__).resolve().parents[2] / "examples").glob("*/scene.toml"))
 VIEWPORT = {"width": 900, "height": 560}
@@ -64,10 +64,7 @@ def test_first_frames_show_every_body_in_its_colour(browser, path):
         assert t_start < 0.6, t_start                       # it starts when the page shows it
         client = next(iter(viewer.server.get_clients().values()))
         cam = client.camera
-        # software WebGL's notice sits over the view's corner: close it (a user with a GPU never sees it)
-        notice = page.locator(".mantine-Notification-closeButton")
-        if wait_for(lambda: notice.count() > 0, timeout=3):
-            notice.first.click()
+        dismiss_notice(page, timeout=3)        # software WebGL's notice sits over the view's corner
         with c.lock:
             c.set_paused(True)                              # hold the first second still to look at it
             verts = [c.vertices(b) for b in range(c.n_bodies)]

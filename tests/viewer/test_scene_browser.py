@@ -14,7 +14,7 @@ import time
 import numpy as np
 import pytest
 
-from .test_browser import ARGS, CHROMIUM, VIEWPORT, project, screenshot, sync_api, wait_for
+from .test_browser import ARGS, CHROMIUM, VIEWPORT, dismiss_notice, project, screenshot, sync_api, wait_for
 
 SCENE = """title = "browser test: two boxes on the ground"
 dt = 0.001
@@ -51,6 +51,7 @@ def session(tmp_path_factory):
     assert client is not None, "the page never connected"
     look = np.asarray(viewer.server.initial_camera.look_at)
     assert wait_for(lambda: np.linalg.norm(client.camera.look_at - look) < 1e-3, timeout=20)
+    dismiss_notice(page)            # software WebGL's notice over the view's corner: sample the scene only
     try:
         yield viewer, page, client
     finally:
