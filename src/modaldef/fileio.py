@@ -38,3 +38,22 @@ def read_text(path: str | os.PathLike, what: str, fix: str) -> str:
         raise OptionError(f"{what} is not UTF-8 text (byte {exc.start}): {fix}") from None
     except OSError as exc:
         raise OptionError(f"cannot read {what}: {exc.strerror or exc}; check the path and its permissions") from None
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write bytes to path via a temp file in the same folder and a rename (no partial file)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".modaldef-", suffix=path.suffix, dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)     # mkstemp makes 0600; an export is an ordinary file
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path

@@ -8,7 +8,7 @@ import warnings
 from .. import __version__
 from ..errors import ModaldefError
 
-SUBCOMMANDS = ("precompute", "info", "modes", "demo", "view", "simulate", "export", "gallery")
+SUBCOMMANDS = ("precompute", "info", "modes", "demo", "view", "simulate", "export", "gallery", "batch")
 
 
 def _format_warning(message, category, filename, lineno, line=None):

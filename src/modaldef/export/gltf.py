@@ -25,12 +25,12 @@ import base64
 import json
 import os
 import struct
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import OptionError
+from ..fileio import atomic_write_bytes
 
 FLOAT, UINT, USHORT = 5126, 5125, 5123
 ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
@@ -202,25 +202,6 @@ class GltfBuilder:
         if suffix not in GLTF_EXTENSIONS:
             raise OptionError(f"a glTF file must end in .glb or .gltf, got '{path}'")
         return atomic_write_bytes(path, self.glb() if suffix == ".glb" else self.gltf())
-
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Write bytes to path via a temp file in the same folder and a rename (no partial file)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".modaldef-", suffix=path.suffix, dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)     # mkstemp makes 0600; an export is an ordinary file
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
 
 
 def split_at_seams(F: np.ndarray, face_uv: np.ndarray):

@@ -13,7 +13,8 @@ import html
 from pathlib import Path
 
 from ..errors import ModaldefError, OptionError
-from .gltf import atomic_write_bytes, model_gltf
+from ..fileio import atomic_write_bytes
+from .gltf import model_gltf
 
 WEB = Path(__file__).with_name("_web")
 BUNDLE = WEB / "three-bundle.js"

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ModelFileError, OptionError
-from .gltf import atomic_write_bytes
+from ..fileio import atomic_write_bytes
 
 ORTHO_TOL = 1e-6     # |U^T M U - I| allowed on read (modaldef's own model check)
 RIGID_RTOL = 1e-8    # eigenvalues below this x the largest count as rigid modes
