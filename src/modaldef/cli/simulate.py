@@ -1,5 +1,6 @@
 """`modaldef simulate SCENE -o OUT`: run a free-body scene file to an .npz of arrays, an .mp4 video
-an animated glTF (.glb / .gltf) or a USD point cache (.usd / .usda / .usdc)."""
+an animated glTF (.glb / .gltf), a USD point cache (.usd / .usda / .usdc) or the sound of its
+modes (.wav, modaldef.sound)."""
 from __future__ import annotations
 
 import argparse
@@ -17,7 +18,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
                                    "a node per body, its frame and modal coordinates as animation channels) or "
                                    ".usd/.usda/.usdc (each body's surface as a USD point cache; needs usd-core).")
     p.add_argument("scene", help="scene file (.toml)")
-    p.add_argument("-o", "--output", required=True, help="output file: .npz, .mp4, .glb, .gltf, .usd, .usda or .usdc")
+    p.add_argument("-o", "--output", required=True, help="output file: .npz, .mp4, .glb, .gltf, .usd, .usda, .usdc or .wav")
     p.add_argument("--duration", type=float, default=None, help="override the scene's duration [s]")
     p.add_argument("--fps", type=float, default=None, help="override the scene's output frame rate")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -28,8 +29,8 @@ def run(args) -> int:
     from ..runtime.scene import Scene
 
     out = Path(args.output)
-    if out.suffix.lower() not in (".npz", ".mp4", ".glb", ".gltf", ".usd", ".usda", ".usdc"):
-        raise OptionError(f"-o/--output must end in .npz, .mp4, .glb, .gltf, .usd, .usda or .usdc, got '{out}'")
+    if out.suffix.lower() not in (".npz", ".mp4", ".glb", ".gltf", ".usd", ".usda", ".usdc", ".wav"):
+        raise OptionError(f"-o/--output must end in .npz, .mp4, .glb, .gltf, .usd, .usda, .usdc or .wav, got '{out}'")
     if out.suffix.lower() in (".usd", ".usda", ".usdc"):
         from ..export.usd import _pxr
 
@@ -41,7 +42,13 @@ def run(args) -> int:
     t0 = time.perf_counter()
     scene = Scene.from_toml(args.scene)
     t1 = time.perf_counter()
-    rec = scene.run(duration=args.duration, fps=args.fps, progress=not args.no_progress)
+    sound = None
+    if out.suffix.lower() == ".wav":
+        from ..sound import SoundRecorder
+
+        sound = SoundRecorder(scene)            # it steps the scene, recording each step's audio
+    rec = scene.run(duration=args.duration, fps=args.fps, progress=not args.no_progress,
+                    stepper=None if sound is None else sound.step)
     t2 = time.perf_counter()
     out.parent.mkdir(parents=True, exist_ok=True)
     if out.suffix.lower() == ".npz":
@@ -56,6 +63,8 @@ def run(args) -> int:
         from ..export.usd import write_scene_usd
 
         write_scene_usd(out, scene, rec)
+    elif sound is not None:
+        sound.write_wav(out)
     else:
         from ..export.video import write_video
 

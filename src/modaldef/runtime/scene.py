@@ -875,9 +875,11 @@ class Scene:
         return d
 
     def run(self, duration: float | None = None, fps: float | None = None, progress: bool = False,
-            callback=None) -> dict:
+            callback=None, stepper=None) -> dict:
         """Step for `duration` [s] (default the scene's), recording a frame every 1/fps; returns the
-        arrays of the output file (see docs/scenes.md)."""
+        arrays of the output file (see docs/scenes.md).  callback(scene) after each recorded frame;
+        stepper(1): what advances the scene one step (default its own; a sound.SoundRecorder's
+        step() records the audio of each)."""
         duration = self.spec["duration"] if duration is None else float(duration)
         fps = self.spec["fps"] if fps is None else float(fps)
         dt = self.world.dt
@@ -892,8 +894,9 @@ class Scene:
 
             bar = tqdm(total=n_steps, desc="simulate", unit="step", file=sys.stderr, disable=None)
         with self._blas():
+            advance = self._advance if stepper is None else stepper
             for k in range(1, n_steps + 1):
-                self._advance(1)
+                advance(1)
                 if bar is not None:
                     bar.update(1)
                 if k % every == 0 or k == n_steps:

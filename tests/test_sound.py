@@ -1,0 +1,74 @@
+"""Sound from the modes: the step's drive recovered exactly, a struck ball ringing at its modal
+frequencies and decaying at its Rayleigh rate, silence outside the audible band, a .wav file."""
+from __future__ import annotations
+
+import wave
+
+import numpy as np
+import pytest
+
+import modaldef
+from modaldef.cli.main import main
+from modaldef.runtime import Scene
+from modaldef.runtime.oscillators import transition
+from modaldef.sound import SoundRecorder, step_drive
+
+
+def test_the_step_drive_is_recovered_exactly():
+    rng = np.random.default_rng(1)
+    lam = rng.uniform(1e2, 1e7, 30)
+    tr = transition(lam, 1e-5 * lam + rng.uniform(0, 5, 30), 1e-3)
+    x0, j, g = rng.normal(size=(2, 30)), rng.normal(size=30), rng.normal(size=30) * lam
+    x1 = tr.col_z * x0[0] + tr.col_v * (x0[1] + j) + tr.hold * g
+    jj, gg = step_drive(tr, x0, x1)
+    np.testing.assert_allclose(jj, j, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(gg, g, rtol=1e-7, atol=1e-9 * np.abs(g).max())
+
+
+@pytest.fixture(scope="module")
+def ball():
+    return modaldef.precompute("sphere:0.1:6", modes=12, young=5e7, density=1000, damping=(0.0, 6.0))
+
+
+def test_a_struck_ball_rings_at_its_modes_and_decays_at_its_rate(ball):
+    sc = Scene.from_models([ball], dt=1e-3, gravity=[0, 0, 0])
+    rec = SoundRecorder(sc, listener=[0, 0, 1.0])
+    sc.apply_impulse(0, sc.surface_point(0, [0.1, 0.0, 0.0]), [[-0.5, 0.0, 0.0]])
+    rec.step(1000)                                             # 1 s
+    a = rec.audio()
+    assert len(a) == 44100 and np.all(np.isfinite(a)) and a.std() > 0
+    # the spectrum's peak is at an audible mode's damped frequency
+    n = 22050
+    sp = np.abs(np.fft.rfft(a[:n] * np.hanning(n)))
+    f = np.fft.rfftfreq(n, 1 / 44100)
+    peak = f[np.argmax(sp)]
+    lam, gam = sc.bodies.eigenvalues, sc.bodies.gamma
+    fd = np.sqrt(lam - 0.25 * gam ** 2) / (2 * np.pi)
+    assert np.min(np.abs(fd - peak)) < 2 * (f[1] - f[0]), (peak, fd)
+    # it decays at the Rayleigh rate: gamma = 6 /s for every mode here, amplitude exp(-3 t)
+    rms = [np.sqrt(np.mean(a[int(t * 44100):int(t * 44100) + 4410] ** 2)) for t in (0.2, 0.7)]
+    assert rms[1] / rms[0] == pytest.approx(np.exp(-3.0 * 0.5), rel=0.1)
+
+
+def test_inaudible_modes_are_silent(tmp_path):
+    soft = modaldef.precompute("sphere:0.1:4", modes=6, young=1e3, density=1000)    # a few Hz
+    sc = Scene.from_models([soft], dt=1e-3, gravity=[0, 0, 0])
+    rec = SoundRecorder(sc)
+    sc.apply_impulse(0, sc.surface_point(0, [0.1, 0.0, 0.0]), [[-0.5, 0.0, 0.0]])
+    rec.step(100)
+    assert len(rec.audio()) == 4410 and not np.any(rec.audio())
+
+
+def test_simulate_writes_a_wav(tmp_path):
+    scene = tmp_path / "s.toml"
+    scene.write_text('dt = 0.001\nduration = 0.3\n[[ground]]\n[[body]]\nshape = "sphere:0.1:6"\n'
+                     'young = 5e7\nmodes = 12\nposition = [0, 0, 0.2]\n')
+    out = tmp_path / "s.wav"
+    assert main(["simulate", str(scene), "-o", str(out), "--no-progress"]) == 0
+    with wave.open(str(out)) as w:
+        assert (w.getframerate(), w.getnchannels(), w.getsampwidth()) == (44100, 1, 2)
+        x = np.frombuffer(w.readframes(w.getnframes()), "<i2")
+    assert len(x) == pytest.approx(0.3 * 44100, abs=2)
+    first_contact = np.flatnonzero(np.abs(x) > 0)
+    assert len(first_contact) and first_contact[0] > 0.1 * 44100       # silent in the air, rings on impact
+    assert np.abs(x).max() == pytest.approx(0.9 * 32767, abs=2)
