@@ -11,7 +11,7 @@ import modaldef
 from modaldef.cli.main import main
 from modaldef.runtime import Scene
 from modaldef.runtime.oscillators import transition
-from modaldef.sound import SoundRecorder, step_drive
+from modaldef.sound import step_drive
 
 
 def test_the_step_drive_is_recovered_exactly():
@@ -32,10 +32,10 @@ def ball():
 
 def test_a_struck_ball_rings_at_its_modes_and_decays_at_its_rate(ball):
     sc = Scene.from_models([ball], dt=1e-3, gravity=[0, 0, 0])
-    rec = SoundRecorder(sc, listener=[0, 0, 1.0])
+    sc.enable_sound(listener=[0, 0, 1.0])
     sc.apply_impulse(0, sc.surface_point(0, [0.1, 0.0, 0.0]), [[-0.5, 0.0, 0.0]])
-    rec.step(1000)                                             # 1 s
-    a = rec.audio()
+    sc.step(1000)                                              # 1 s
+    a = sc.audio()
     assert len(a) == 44100 and np.all(np.isfinite(a)) and a.std() > 0
     # the spectrum's peak is at an audible mode's damped frequency
     n = 22050
@@ -53,13 +53,37 @@ def test_a_struck_ball_rings_at_its_modes_and_decays_at_its_rate(ball):
 def test_inaudible_modes_are_silent(tmp_path):
     soft = modaldef.precompute("sphere:0.1:4", modes=6, young=1e3, density=1000)    # a few Hz
     sc = Scene.from_models([soft], dt=1e-3, gravity=[0, 0, 0])
-    rec = SoundRecorder(sc)
+    sc.enable_sound()
     sc.apply_impulse(0, sc.surface_point(0, [0.1, 0.0, 0.0]), [[-0.5, 0.0, 0.0]])
-    rec.step(100)
-    assert len(rec.audio()) == 4410 and not np.any(rec.audio())
+    sc.step(100)
+    assert len(sc.audio()) == 4410 and not np.any(sc.audio())
+    with pytest.raises(modaldef.OptionError, match="enable_sound"):
+        Scene.from_models([soft], dt=1e-3).audio()
 
 
-def test_simulate_writes_a_wav(tmp_path):
+def test_an_anchored_simulation_sounds_like_the_same_scene(ball):
+    """Simulation and a one-body Scene hear the same modes the same way (to round-off)."""
+    beam = modaldef.precompute("beam:0.3,0.02,0.02:12", fix_box=[(-1, -1, -1, 1e-6, 1, 1)], modes=8,
+                               young=2e11, density=7800, damping=(1e-7, 1.0))
+    sim = modaldef.Simulation(beam, dt=1e-3)
+    sc = Scene.from_models([beam], dt=1e-3, gravity=[0, 0, 0])
+    tip = modaldef.Points.nodes([int(np.argmax(beam.rest_positions[:, 0]))])
+    lst = np.asarray(beam.center_of_mass) + [0, 0, 1.0]
+    sim.enable_sound(listener=lst)
+    sc.enable_sound(listener=lst)
+    sim.apply_impulse(tip, [[0, 0, 0.01]])
+    sc.apply_impulse(0, tip, [[0, 0, 0.01]])
+    sim.step(200)
+    sc.step(200)
+    a, b = sim.audio(), sc.audio()
+    assert len(a) == len(b) == 8820 and np.abs(a).max() > 0
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-6 * np.abs(a).max())
+    sim.n_active_modes = 2                                     # retuned: only two modes ring on
+    sim.step(100)
+    assert len(sim.audio()) == 8820 + 4410
+
+
+def test_simulate_writes_a_wav_and_an_mp4_with_sound(tmp_path):
     scene = tmp_path / "s.toml"
     scene.write_text('dt = 0.001\nduration = 0.3\n[[ground]]\n[[body]]\nshape = "sphere:0.1:6"\n'
                      'young = 5e7\nmodes = 12\nposition = [0, 0, 0.2]\n')
@@ -72,3 +96,12 @@ def test_simulate_writes_a_wav(tmp_path):
     first_contact = np.flatnonzero(np.abs(x) > 0)
     assert len(first_contact) and first_contact[0] > 0.1 * 44100       # silent in the air, rings on impact
     assert np.abs(x).max() == pytest.approx(0.9 * 32767, abs=2)
+    scene.write_text(scene.read_text().replace("duration = 0.3\n", "duration = 0.3\n[sound]\nenable = true\n"
+                                                                     "listener = [0, 1, 0.5]\n"))
+    mp4 = tmp_path / "s.mp4"
+    assert main(["simulate", str(scene), "-o", str(mp4), "--no-progress"]) == 0
+    import imageio_ffmpeg
+    import subprocess
+
+    probe = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-i", str(mp4)], capture_output=True, text=True)
+    assert "Audio: aac" in probe.stderr and "Video: h264" in probe.stderr

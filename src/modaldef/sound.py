@@ -9,6 +9,9 @@ physics at every step's end.  The same oscillators are then sampled at the audio
 44.1 kHz) with the exact transition of one sample period, (j, g) applied in each step (the
 paper's zero-order hold), so modes up to the Nyquist frequency stay exact and stable.
 
+Scene.enable_sound() (or a scene file's [sound] table) and Simulation.enable_sound() attach one;
+scene.audio() / sim.audio() return the samples so far.
+
 Radiation (a simple model, no boundary elements): the pressure at the listener is
 p(t) = sum over bodies b and audible modes k of a_bk z''_bk(t), with
 a_bk = sqrt(sum over render faces f of A_f (n_f . phi_bk(f))^2) / (4 pi r_b): the mode's surface
@@ -46,89 +49,64 @@ def step_drive(tr, x0: np.ndarray, x1: np.ndarray):
     return j, g
 
 
-def radiation_gains(body, distance: float) -> np.ndarray:
+def radiation_gains(rest: np.ndarray, faces: np.ndarray, basis: np.ndarray, size: float,
+                    distance: float) -> np.ndarray:
     """(n_modes,) a_k: the mode's surface normal displacement, sqrt(sum_f A_f (n_f . phi_k(f))^2),
-    over spherical spreading 1 / (4 pi r) (r: listener to the body's centre, >= the body's size)."""
-    V, F = body.render_rest, body.faces
-    tri = V[F]
+    over spherical spreading 1 / (4 pi r).  rest (n, 3) render vertices, faces (m, 3), basis
+    (n, 3, n_modes) their modal displacements; r: the listener's distance to the body (at least
+    its size: the model is not meant for the near field)."""
+    tri = rest[faces]
     cr = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     area = 0.5 * np.linalg.norm(cr, axis=1)
     n = cr / np.maximum(2.0 * area[:, None], 1e-300)
-    phi = body.render_basis[F].mean(axis=1)                       # (n_faces, 3, n_modes) at the centroids
+    phi = basis[faces].mean(axis=1)                               # (n_faces, 3, n_modes) at the centroids
     un = np.einsum("fi,fik->fk", n, phi)
-    r = max(float(distance), float(body.size))
+    r = max(float(distance), float(size))
     return np.sqrt(np.einsum("f,fk->k", area, un ** 2)) / (4.0 * np.pi * r)
 
 
-class SoundRecorder:
-    """Steps a :class:`~modaldef.Scene` and synthesizes the sound of its bodies' modes.
+class ModalSound:
+    """The audio of a bank of modes (eigenvalues lam, damping rates gamma (n,)), radiated with
+    gains (n,) [Pa per m/s^2 of modal acceleration] at `rate` [Hz], fed one physics step at a
+    time with the state before and after it (:meth:`feed`)."""
 
-    scene: the Scene (stepped by :meth:`step`; ``scene.run(stepper=recorder.step)`` records a
-    whole run); listener (3,) world position [m] (default: 1 m above the first body's centre of
-    mass); rate [Hz].  :meth:`audio` returns the
-    samples so far (float64 pressure [Pa]); :meth:`write_wav` writes them as 16-bit PCM, peak-
-    normalized."""
-
-    def __init__(self, scene, listener=None, rate: int = AUDIO_RATE):
+    def __init__(self, lam, gamma, gains, rate: int = AUDIO_RATE, t0: float = 0.0, gain: float = 1.0):
         if int(rate) != rate or not 8000 <= rate <= 192000:
             raise OptionError(f"the audio rate must be an integer from 8000 to 192000 Hz, got {rate!r}")
-        self.scene, self.rate = scene, int(rate)
-        if listener is None:
-            listener = np.asarray(scene.body_positions[0], float) + [0.0, 0.0, 1.0]
-        self.listener = np.asarray(listener, float).reshape(3)
+        self.rate = int(rate)
+        self.set_modes(lam, gamma, gains, gain)
         self._samples: list[np.ndarray] = []
-        self._t_next = scene.time                                 # the next sample's time
-        self._gains = None
+        self._t_next = float(t0)                                  # the next sample's time
 
-    def _setup(self):
-        s = self.scene
-        bodies = s.bodies
-        lam, gam = bodies.eigenvalues, bodies.gamma
-        w = np.sqrt(np.maximum(lam - 0.25 * gam ** 2, 0.0)) / (2 * np.pi)    # damped frequency [Hz]
-        gains = np.zeros(len(lam))
-        for b, body in enumerate(bodies.bodies):
-            if body.n_modes:
-                d = np.linalg.norm(self.listener - s.body_positions[b])
-                gains[bodies.modes_of(b)] = radiation_gains(body, d)
-        audible = (w >= AUDIBLE_HZ[0]) & (w <= min(AUDIBLE_HZ[1], 0.45 * self.rate))
-        if bodies.active is not None:
-            audible &= bodies.active
-        self._gains = np.where(audible, gains, 0.0)
-        self._sample_tr = transition(lam, gam, 1.0 / self.rate)
-        self._key = (id(bodies),)
+    def set_modes(self, lam, gamma, gains, gain: float = 1.0) -> None:
+        """(Re)set the modes (after a change of stiffness, damping or active modes)."""
+        lam, gamma = np.asarray(lam, float), np.asarray(gamma, float)
+        fd = np.sqrt(np.maximum(lam - 0.25 * gamma ** 2, 0.0)) / (2 * np.pi)      # damped frequency [Hz]
+        audible = (fd >= AUDIBLE_HZ[0]) & (fd <= min(AUDIBLE_HZ[1], 0.45 * self.rate))
+        self.lam, self.gamma = lam, gamma
+        self.gains = np.where(audible, float(gain) * np.asarray(gains, float), 0.0)
+        self._sample_tr = transition(lam, gamma, 1.0 / self.rate)
 
-    def step(self, n: int = 1) -> None:
-        """Advance the scene n steps, synthesizing the audio of each."""
-        s = self.scene
-        for _ in range(int(n)):
-            if self._gains is None or self._key != (id(s.bodies),):
-                self._setup()                                     # (modal parameters changed)
-            t0, h = s.time, s.dt
-            x0 = s.state.modal.copy()
-            s._advance(1)                                         # (inside run()'s BLAS limit, or alone)
-            x1 = s.state.modal
-            tr = s.world.transitions(h)
-            j, g = step_drive(tr, x0, x1)
-            self._synthesize(x0, j, g, t0, t0 + h)
-
-    def _synthesize(self, x0, j, g, t0: float, t1: float) -> None:
-        """The samples in [t0, t1): the modes from (z0, z0' + j) with g held, exact at each sample."""
+    def feed(self, tr, x0: np.ndarray, x1: np.ndarray, t0: float, t1: float) -> None:
+        """One physics step [t0, t1) of transition `tr` from the modal state x0 (2, n) to x1: the
+        samples in it, the modes started from (z0, z0' + j) with g held (step_drive)."""
+        j, g = step_drive(tr, x0, x1)
         n = int(np.ceil((t1 - self._t_next) * self.rate - 1e-9))
         if n <= 0:
             return
-        sel = self._gains != 0
+        sel = self.gains != 0
         if not np.any(sel):
             self._samples.append(np.zeros(n))
             self._t_next += n / self.rate
             return
-        lam, gam = self.scene.bodies.eigenvalues[sel], self.scene.bodies.gamma[sel]
+        lam, gam = self.lam[sel], self.gamma[sel]
         z, v = x0[0, sel].copy(), x0[1, sel] + j[sel]
-        gk, a = g[sel], self._gains[sel]
+        gk, a = g[sel], self.gains[sel]
         off = self._t_next - t0                                   # to the first sample
         if off > 0:
-            tr = transition(lam, gam, off)
-            z, v = (tr.col_z[0] * z + tr.col_v[0] * v + tr.hold[0] * gk,
-                    tr.col_z[1] * z + tr.col_v[1] * v + tr.hold[1] * gk)
+            tr_off = transition(lam, gam, off)
+            z, v = (tr_off.col_z[0] * z + tr_off.col_v[0] * v + tr_off.hold[0] * gk,
+                    tr_off.col_z[1] * z + tr_off.col_v[1] * v + tr_off.hold[1] * gk)
         st = self._sample_tr
         cz0, cz1 = st.col_z[0][sel], st.col_z[1][sel]
         cv0, cv1 = st.col_v[0][sel], st.col_v[1][sel]
@@ -146,16 +124,41 @@ class SoundRecorder:
 
     def write_wav(self, path) -> Path:
         """Write the audio so far as a mono 16-bit PCM .wav, normalized to 90 % of full scale."""
-        from .fileio import atomic_write_bytes
-        import io
+        return write_wav(path, self.audio(), self.rate)
 
-        x = self.audio()
-        peak = float(np.max(np.abs(x), initial=0.0))
-        pcm = (np.round(x * (0.9 * 32767 / peak)) if peak > 0 else np.zeros_like(x)).astype("<i2")
-        buf = io.BytesIO()
-        with wave.open(buf, "wb") as wv:
-            wv.setnchannels(1)
-            wv.setsampwidth(2)
-            wv.setframerate(self.rate)
-            wv.writeframes(pcm.tobytes())
-        return atomic_write_bytes(path, buf.getvalue())
+
+def write_wav(path, x: np.ndarray, rate: int) -> Path:
+    """Mono 16-bit PCM .wav of x, normalized to 90 % of full scale (written atomically)."""
+    import io
+
+    from .fileio import atomic_write_bytes
+
+    peak = float(np.max(np.abs(x), initial=0.0))
+    pcm = (np.round(x * (0.9 * 32767 / peak)) if peak > 0 else np.zeros_like(x)).astype("<i2")
+    buf = io.BytesIO()
+    with wave.open(buf, "wb") as wv:
+        wv.setnchannels(1)
+        wv.setsampwidth(2)
+        wv.setframerate(int(rate))
+        wv.writeframes(pcm.tobytes())
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def scene_sound(scene, listener=None, rate: int = AUDIO_RATE, gain: float = 1.0) -> ModalSound:
+    """The ModalSound of a scene's bodies heard at `listener` (3,) [m] (default 1 m above the first
+    body's centre of mass); Scene.enable_sound() attaches one."""
+    bodies = scene.bodies
+    if listener is None:
+        listener = np.asarray(scene.body_positions[0], float) + [0.0, 0.0, 1.0]
+    listener = np.asarray(listener, float).reshape(3)
+    gains = np.zeros(len(bodies.eigenvalues))
+    for b, body in enumerate(bodies.bodies):
+        if body.n_modes:
+            d = np.linalg.norm(listener - scene.body_positions[b])
+            gains[bodies.modes_of(b)] = radiation_gains(body.render_rest, body.faces, body.render_basis,
+                                                        body.size, d)
+    if bodies.active is not None:
+        gains = np.where(bodies.active, gains, 0.0)
+    snd = ModalSound(bodies.eigenvalues, bodies.gamma, gains, rate, t0=scene.time, gain=gain)
+    snd.listener = listener
+    return snd

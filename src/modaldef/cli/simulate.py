@@ -42,13 +42,9 @@ def run(args) -> int:
     t0 = time.perf_counter()
     scene = Scene.from_toml(args.scene)
     t1 = time.perf_counter()
-    sound = None
-    if out.suffix.lower() == ".wav":
-        from ..sound import SoundRecorder
-
-        sound = SoundRecorder(scene)            # it steps the scene, recording each step's audio
-    rec = scene.run(duration=args.duration, fps=args.fps, progress=not args.no_progress,
-                    stepper=None if sound is None else sound.step)
+    if out.suffix.lower() == ".wav" and scene.sound is None:
+        scene.enable_sound()                    # (the file's [sound] table sets where and how)
+    rec = scene.run(duration=args.duration, fps=args.fps, progress=not args.no_progress)
     t2 = time.perf_counter()
     out.parent.mkdir(parents=True, exist_ok=True)
     if out.suffix.lower() == ".npz":
@@ -63,12 +59,13 @@ def run(args) -> int:
         from ..export.usd import write_scene_usd
 
         write_scene_usd(out, scene, rec)
-    elif sound is not None:
-        sound.write_wav(out)
+    elif out.suffix.lower() == ".wav":
+        scene.sound.write_wav(out)
     else:
         from ..export.video import write_video
 
-        write_video(out, rec, scene.spec, progress=not args.no_progress)
+        write_video(out, rec, scene.spec, progress=not args.no_progress,
+                    audio=None if scene.sound is None else (scene.sound.audio(), scene.sound.rate))
     t3 = time.perf_counter()
     steps = scene.n_steps
     print(f"{args.scene}: {scene.n_bodies} bodies, {steps} steps in {t2 - t1:.2f} s "

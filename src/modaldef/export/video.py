@@ -290,8 +290,10 @@ def render_frame(rec: dict, i: int, spec: dict, size=(960, 540), camera=None, fi
     return img, fig
 
 
-def write_video(path, rec: dict, spec: dict | None = None, progress: bool = False, size=None) -> Path:
-    """Render every frame of `rec` and write an H.264 .mp4 at the recording's frame rate."""
+def write_video(path, rec: dict, spec: dict | None = None, progress: bool = False, size=None,
+                audio=None) -> Path:
+    """Render every frame of `rec` and write an H.264 .mp4 at the recording's frame rate; audio:
+    (samples (n,), rate) muxed in as AAC (the scene's sound, modaldef.sound)."""
     try:
         import imageio_ffmpeg
     except ImportError as exc:  # pragma: no cover - a declared dependency
@@ -321,4 +323,24 @@ def write_video(path, rec: dict, spec: dict | None = None, progress: bool = Fals
         writer.close()
         if bar is not None:
             bar.close()
+    if audio is not None:
+        _mux_audio(path, *audio, imageio_ffmpeg.get_ffmpeg_exe())
     return path
+
+
+def _mux_audio(path: Path, samples, rate: int, ffmpeg: str) -> None:
+    """Add the sound track to the .mp4 at `path` (AAC; replaced atomically)."""
+    import os
+    import subprocess
+    import tempfile
+
+    from ..sound import write_wav
+
+    with tempfile.TemporaryDirectory(dir=path.parent, prefix=".modaldef-") as tmp:
+        wav = write_wav(Path(tmp) / "sound.wav", np.asarray(samples, float), rate)
+        muxed = Path(tmp) / path.name
+        res = subprocess.run([ffmpeg, "-y", "-loglevel", "error", "-i", str(path), "-i", str(wav), "-c:v", "copy",
+                              "-c:a", "aac", "-b:a", "160k", "-shortest", str(muxed)], capture_output=True, text=True)
+        if res.returncode != 0:
+            raise ModaldefError(f"adding the sound to '{path}' failed: {res.stderr.strip()[-300:]}")
+        os.replace(muxed, path)

@@ -158,6 +158,10 @@ class Scene:
         self._damping0 = [tuple(float(v) for v in (b["damping"] if b["damping"] is not None else m.damping))
                           for b, m in zip(spec["body"], models)]
         self._scripted = []                   # (constraint, path (n, 4) or None, release time or None)
+        self.sound = None                     # enable_sound(): the modes' audio (modaldef.sound)
+        snd = spec.get("sound") or {}
+        if snd.get("enable"):
+            self.enable_sound(snd.get("listener"), snd.get("rate", 44100), snd.get("gain", 1.0))
         for kind in ("pin", "drag"):
             for c in spec.get(kind, []):
                 self._script(kind, c)
@@ -345,6 +349,7 @@ class Scene:
     def _advance(self, n: int):
         for _ in range(n):
             t1 = self.state.time + self.world.dt
+            x0 = None if self.sound is None else (self.state.modal.copy(), self.state.time, id(self.bodies))
             self._follow_scripts(t1)
             loads = self._loads()
             acc = [c for c in self._constraints if c.kind == "acceleration"]
@@ -366,6 +371,35 @@ class Scene:
                 self._velocity_impulses(vel)
             self._once = None
             self.n_steps += 1
+            if x0 is not None:
+                self._feed_sound(*x0)
+
+    # ---- sound ---------------------------------------------------------------------
+    def enable_sound(self, listener=None, rate: int = 44100, gain: float = 1.0):
+        """Synthesize the sound of every body's modes from now on (modaldef.sound): heard at
+        `listener` (3,) [m] (default 1 m above body 0's centre of mass), `rate` [Hz]; returns the
+        ModalSound.  audio() gives the samples so far."""
+        from ..sound import scene_sound
+
+        self.sound = scene_sound(self, listener, rate, gain)
+        self._sound_gain = float(gain)
+        return self.sound
+
+    def audio(self) -> np.ndarray:
+        """(n_samples,) the sound pressure at the listener since enable_sound() [Pa]."""
+        if self.sound is None:
+            raise OptionError("this scene makes no sound: call scene.enable_sound() (or set [sound] enable = true "
+                              "in the scene file) before stepping")
+        return self.sound.audio()
+
+    def _feed_sound(self, modal0, t0: float, bodies_id: int) -> None:
+        snd = self.sound
+        if bodies_id != id(self.bodies):                  # the modal parameters changed: retune
+            from ..sound import scene_sound
+
+            fresh = scene_sound(self, snd.listener, snd.rate, self._sound_gain)
+            snd.set_modes(fresh.lam, fresh.gamma, fresh.gains)
+        snd.feed(self.world.transitions(self.world.dt), modal0, self.state.modal, t0, self.state.time)
 
     def _geometry(self):
         """The collision geometry of the current state (computed when a step did not need it)."""
@@ -875,11 +909,9 @@ class Scene:
         return d
 
     def run(self, duration: float | None = None, fps: float | None = None, progress: bool = False,
-            callback=None, stepper=None) -> dict:
+            callback=None) -> dict:
         """Step for `duration` [s] (default the scene's), recording a frame every 1/fps; returns the
-        arrays of the output file (see docs/scenes.md).  callback(scene) after each recorded frame;
-        stepper(1): what advances the scene one step (default its own; a sound.SoundRecorder's
-        step() records the audio of each)."""
+        arrays of the output file (see docs/scenes.md)."""
         duration = self.spec["duration"] if duration is None else float(duration)
         fps = self.spec["fps"] if fps is None else float(fps)
         dt = self.world.dt
@@ -894,9 +926,8 @@ class Scene:
 
             bar = tqdm(total=n_steps, desc="simulate", unit="step", file=sys.stderr, disable=None)
         with self._blas():
-            advance = self._advance if stepper is None else stepper
             for k in range(1, n_steps + 1):
-                advance(1)
+                self._advance(1)
                 if bar is not None:
                     bar.update(1)
                 if k % every == 0 or k == n_steps:

@@ -23,7 +23,7 @@ TOP = {
     "penalty_stiffness": None, "penalty_damping": None, "inertial_loads": False, "max_substeps": 64,
     "solver": "daqp", "title": "", "blas_threads": 1,
 }
-TABLES = {"ground", "body", "joint", "pin", "drag", "camera", "video"}
+TABLES = {"ground", "body", "joint", "pin", "drag", "camera", "video", "sound"}
 GROUND = {"point": [0.0, 0.0, 0.0], "normal": [0.0, 0.0, 1.0], "friction": 0.5}
 BODY = {
     "shape": None, "model": None, "mesh": None, "name": None,
@@ -37,6 +37,7 @@ PIN = {"body": None, "point": None, "release": None}
 DRAG = {"body": None, "point": None, "path": None, "release": None}
 CAMERA = {"position": None, "target": None, "fov": 40.0, "up": None}
 VIDEO = {"width": 960, "height": 540, "shadows": True}
+SOUND = {"enable": False, "rate": 44100, "listener": None, "gain": 1.0}
 CONTACT_MODES = ("constraint", "penalty")
 FRICTION_MODELS = ("clamped", "coulomb")
 
@@ -303,5 +304,16 @@ def check_scene(raw: dict, base_dir=".", where=None) -> dict:
     s["video"] = {k: vid.get(k, v) for k, v in VIDEO.items()}
     for k in ("width", "height"):
         s["video"][k] = int(_num(s["video"][k], where("video", None, k), 16, integer=True))
+    snd = _tables(raw, "sound", where, many=False)
+    _known(snd, SOUND, where, "sound", None)
+    s["sound"] = {k: snd.get(k, v) for k, v in SOUND.items()}
+    if not isinstance(s["sound"]["enable"], bool):
+        raise OptionError(f"{where('sound', None, 'enable')} must be true or false, got {s['sound']['enable']!r}")
+    s["sound"]["rate"] = int(_num(s["sound"]["rate"], where("sound", None, "rate"), 8000, integer=True))
+    if s["sound"]["rate"] > 192000:
+        raise OptionError(f"{where('sound', None, 'rate')} must be at most 192000 Hz, got {s['sound']['rate']}")
+    if s["sound"]["listener"] is not None:
+        s["sound"]["listener"] = _vec(s["sound"]["listener"], 3, where("sound", None, "listener"))
+    s["sound"]["gain"] = _num(s["sound"]["gain"], where("sound", None, "gain"), 0)
     s["_where"] = where
     return s

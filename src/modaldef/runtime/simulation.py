@@ -129,6 +129,7 @@ class Simulation:
         self._render_rest: np.ndarray | None = None
         self._render_out: np.ndarray | None = None
         self._z32 = np.zeros(n, dtype=np.float32)
+        self._sound = None                   # enable_sound(): the modes' audio (modaldef.sound)
         self._configure()
 
     def __repr__(self) -> str:
@@ -232,6 +233,8 @@ class Simulation:
         self._gk_held = self._g_held[:k]
         self._drive_fresh, self._drive_of = False, None
         self._system = None
+        if self._sound is not None:                   # retune the sound to the modes in use
+            self._sound.set_modes(self._tr.lam, self._tr.gamma, self._sound_gains[:k], self._sound_gain)
 
     # ==== state ==============================================================================
     def step(self, n: int = 1) -> None:
@@ -243,11 +246,16 @@ class Simulation:
         n = int(n)
         done = 0
         while done < n:
-            reps = 1 if (self._once or self._constraints) else n - done
+            sound = self._sound
+            reps = 1 if (self._once or self._constraints or sound is not None) else n - done
+            if sound is not None:
+                x0, t0 = self._xk.copy(), self.state.time
             g = self._gather_forces()
             g = self._constraint_forces(g)
             self._oscillate(g, reps)
             self._bookkeep(reps)
+            if sound is not None:
+                sound.feed(self._tr, x0, self._xk, t0, self.state.time)
             done += reps
 
     def reset(self) -> None:
@@ -541,6 +549,33 @@ class Simulation:
     def _bookkeep(self, reps: int) -> None:
         self.state.time += reps * self._dt
         self._clear_once()
+
+    # ==== sound ==============================================================================
+    def enable_sound(self, listener=None, rate: int = 44100, gain: float = 1.0):
+        """Synthesize the sound of the modes from now on (modaldef.sound), heard at `listener` (3,)
+        [m] (default 1 m above the centre of mass, along the model's up), at `rate` [Hz]; returns
+        the ModalSound.  audio() gives the samples so far.  (Steps then run one at a time.)"""
+        from ..sound import ModalSound, radiation_gains
+
+        m = self.model
+        lst = (np.asarray(m.center_of_mass, float) + m.up if listener is None
+               else np.asarray(listener, float).reshape(3))
+        basis = m.render_basis(np.float64).reshape(m.n_render_vertices, 3, m.n_modes)
+        size = float(np.linalg.norm(np.ptp(m.render_vertices, axis=0)))
+        self._sound_gains = radiation_gains(m.render_vertices, m.render_faces, basis, size,
+                                            np.linalg.norm(lst - m.center_of_mass))
+        self._sound_gain = float(gain)
+        k = self._k
+        self._sound = ModalSound(self._tr.lam, self._tr.gamma, self._sound_gains[:k], rate, t0=self.state.time,
+                                 gain=gain)
+        self._sound.listener = lst
+        return self._sound
+
+    def audio(self) -> np.ndarray:
+        """(n_samples,) the sound pressure at the listener since enable_sound() [Pa]."""
+        if self._sound is None:
+            raise OptionError("this simulation makes no sound: call sim.enable_sound() before stepping")
+        return self._sound.audio()
 
     # ==== output =============================================================================
     def displacements(self) -> np.ndarray:
