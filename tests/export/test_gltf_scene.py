@@ -80,7 +80,7 @@ def test_bad_extension_leaves_nothing(tmp_path, capsys):
     scene = tmp_path / "scene.toml"
     scene.write_text(SCENE)
     assert main(["simulate", str(scene), "-o", str(tmp_path / "out.fbx"), "--no-progress"]) == 2
-    assert "must end in .npz, .mp4, .glb, .gltf, .usd, .usda or .usdc" in capsys.readouterr().err
+    assert "must end in .npz, .mp4, .glb, .gltf, .usd, .usda, .usdc or .wav" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == [scene]
 
 

@@ -50,4 +50,4 @@ def test_bad_usd_extension(tmp_path, capsys):
     scene = tmp_path / "scene.toml"
     scene.write_text(SCENE)
     assert main(["simulate", str(scene), "-o", str(tmp_path / "out.usdz"), "--no-progress"]) == 2
-    assert "must end in .npz, .mp4, .glb, .gltf, .usd, .usda or .usdc" in capsys.readouterr().err
+    assert "must end in .npz, .mp4, .glb, .gltf, .usd, .usda, .usdc or .wav" in capsys.readouterr().err

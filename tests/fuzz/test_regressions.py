@@ -60,3 +60,15 @@ def test_fix_nodes_unreadable_ids(tmp_path, text):
     p.write_bytes(text)
     with pytest.raises(OptionError):  # was OverflowError / UnicodeDecodeError
         read_node_ids(p, 10)
+
+
+def test_a_key_with_a_newline_is_named_on_one_line(tmp_path):
+    """Found by the scene fuzzer: a TOML key holding a newline made a two-line error message."""
+    from modaldef.errors import OptionError
+    from modaldef.runtime.scenefile import read_scene
+
+    p = tmp_path / "s.toml"
+    p.write_text('[[ground]]\n"\\n" = 0\n[[body]]\nshape = "box:1,1,1:1,1,1"\n')
+    with pytest.raises(OptionError) as e:
+        read_scene(p)
+    assert "\n" not in str(e.value) and "\\n" in str(e.value) and "not a known key" in str(e.value)

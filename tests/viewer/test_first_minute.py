@@ -60,21 +60,27 @@ def test_first_frames_show_every_body_in_its_colour(browser, path):
         assert c.waiting and c.scene.time == 0.0           # nobody watching yet: the clock waits
         page.goto(viewer.url, timeout=30_000)
         assert wait_for(lambda: not c.waiting, timeout=30, step=0.05), "the page never showed the scene"
+        c.set_paused(True)                                  # hold the first second still to look at it
         t_start = c.scene.time
         assert t_start < 0.6, t_start                       # it starts when the page shows it
         client = next(iter(viewer.server.get_clients().values()))
         cam = client.camera
         dismiss_notice(page, timeout=3)        # software WebGL's notice sits over the view's corner
-        with c.lock:
-            c.set_paused(True)                              # hold the first second still to look at it
-            verts = [c.vertices(b) for b in range(c.n_bodies)]
-            pts = [_visible_points(c, cam, b) for b in range(c.n_bodies)]
         w, h = cam.image_width, cam.image_height
-        for b, V in enumerate(verts):
-            uv, depth = project(cam, V)
-            assert (depth > 0).all(), f"body {b} is behind the camera"
-            assert (uv[:, 0] > 0).all() and (uv[:, 0] < w).all() and (uv[:, 1] > 0).all() and (uv[:, 1] < h).all(), \
-                f"body {b} is not all inside the view"
+
+        def outside():
+            """The bodies not all inside the view (the camera follows bodies that leave it)."""
+            out = []
+            for b in range(c.n_bodies):
+                uv, depth = project(cam, c.vertices(b))
+                if not ((depth > 0).all() and (uv[:, 0] > 0).all() and (uv[:, 0] < w).all()
+                        and (uv[:, 1] > 0).all() and (uv[:, 1] < h).all()):
+                    out.append(b)
+            return out
+
+        assert wait_for(lambda: not outside(), timeout=5), f"bodies {outside()} are not all inside the view"
+        with c.lock:
+            pts = [_visible_points(c, cam, b) for b in range(c.n_bodies)]
         # the bodies' colours where they are seen (software WebGL needs a few frames)
         want = [np.array(body_color(c.scene.spec["body"][b], b), float) for b in range(c.n_bodies)]
 

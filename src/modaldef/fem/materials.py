@@ -89,7 +89,7 @@ def check_materials_spec(data, where: str = "materials") -> None:
         raise OptionError(f"{where}: [default] must be a table of young / poisson / density, got {d!r}")
     bad = set(d) - _KEYS
     if bad:
-        raise OptionError(f"{where}: [default] has unknown key(s) {sorted(map(str, bad))} (known: young, poisson, "
+        raise OptionError(f"{where}: [default] has unknown key(s) {sorted(repr(str(b))[1:-1] for b in bad)} (known: young, poisson, "
                           "density)")
     for k, v in d.items():
         if not _is_number(v):
@@ -102,7 +102,7 @@ def check_materials_spec(data, where: str = "materials") -> None:
     for i, reg in enumerate(regions):
         bad = set(reg) - _KEYS - {"tag", "box", "name"}
         if bad:
-            raise OptionError(f"{where}: region {i} has unknown key(s) {sorted(map(str, bad))}")
+            raise OptionError(f"{where}: region {i} has unknown key(s) {sorted(repr(str(b))[1:-1] for b in bad)}")
         if ("tag" in reg) == ("box" in reg):
             raise OptionError(f"{where}: region {i} needs exactly one of 'tag' or 'box'")
         if "tag" in reg and (isinstance(reg["tag"], bool) or not isinstance(reg["tag"], int)):

@@ -71,6 +71,8 @@ class _Where:
                 if pat.match(self.lines[i]):
                     line = i
                     break
+        if key is not None and not str(key).isprintable():
+            key = repr(str(key))[1:-1]        # a key with a newline or a control character: escaped, one line
         name = key if table is None else (f"{table}[{index}]" if index is not None else table) + \
             (f".{key}" if key else "")
         return f"{self.path}:{line + 1}: '{name}'"
