@@ -105,3 +105,32 @@ def test_simulate_writes_a_wav_and_an_mp4_with_sound(tmp_path):
 
     probe = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-i", str(mp4)], capture_output=True, text=True)
     assert "Audio: aac" in probe.stderr and "Video: h264" in probe.stderr
+
+
+def test_material_presets_ring_as_their_loss_factor_says(tmp_path):
+    from modaldef.sound import MATERIALS, PRESET_BAND_HZ, material_preset, rayleigh_for_loss_factor
+
+    for name, (E, nu, rho, eta) in MATERIALS.items():
+        ak, am = rayleigh_for_loss_factor(eta)
+        for f in PRESET_BAND_HZ:                              # exactly eta at both ends of the band
+            w = 2 * np.pi * f
+            assert (ak * w * w + am) / w == pytest.approx(eta, rel=1e-12)
+        assert material_preset(name)["young"] == E
+    with pytest.raises(modaldef.OptionError, match="presets are"):
+        material_preset("cheese")
+    # glass chimes in a scene file (a compact glass ball's modes are too small to see: the visual
+    # cull drops them): the preset's damping, and a body's own young wins over the preset's
+    scene = tmp_path / "g.toml"
+    scene.write_text('gravity = [0, 0, 0]\n[[body]]\nshape = "beam:1,0.02,0.02:20"\nmaterial = "glass"\nmodes = 6\n'
+                     '[[body]]\nshape = "beam:1,0.02,0.02:20"\nmaterial = "glass"\nyoung = 1e10\nmodes = 6\n'
+                     'position = [0, 1, 0]\n')
+    sc = Scene.from_toml(scene)
+    p = sc.modal_parameters(0)
+    np.testing.assert_allclose(p["damping"], rayleigh_for_loss_factor(1e-3))
+    f0 = np.sqrt(sc.bodies.bodies[0].eigenvalues) / (2 * np.pi)
+    f1 = np.sqrt(sc.bodies.bodies[1].eigenvalues) / (2 * np.pi)
+    np.testing.assert_allclose(f0 / f1, np.sqrt(6.5e10 / 1e10), rtol=1e-9)   # its own young wins
+    bad = tmp_path / "b.toml"
+    bad.write_text('[[body]]\nshape = "beam:1,0.02,0.02:20"\nmaterial = "cheese"\n')
+    with pytest.raises(modaldef.OptionError, match="body\\[0\\].material.*presets are"):
+        Scene.from_toml(bad)

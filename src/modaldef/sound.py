@@ -34,6 +34,36 @@ AUDIO_RATE = 44100
 AUDIBLE_HZ = (20.0, 20000.0)
 
 
+# Materials that sound like themselves: elastic constants and a loss factor eta (the fraction of a
+# mode's energy lost per radian of its swing, nearly constant over the audible band in real
+# materials).  Rayleigh damping gamma(omega) = alpha_K omega^2 + alpha_M has the loss factor
+# eta(omega) = gamma / omega = alpha_K omega + alpha_M / omega; the presets make it exactly eta at
+# 200 Hz and 5 kHz (alpha_K = eta / (w1 + w2), alpha_M = eta w1 w2 / (w1 + w2)) and within a
+# factor of 2.8 between.  A mode rings for about 2 / (eta omega) seconds (its amplitude falls by
+# e): pick eta for how long a tap should ring at a given pitch.
+PRESET_BAND_HZ = (200.0, 5000.0)
+MATERIALS = {              # young [Pa], poisson, density [kg/m^3], loss factor
+    "metal": (2.0e11, 0.30, 7800.0, 2e-4),     # steel
+    "glass": (6.5e10, 0.23, 2500.0, 1e-3),
+    "wood": (1.1e10, 0.35, 700.0, 1e-2),       # hardwood, along the grain
+    "plastic": (2.3e9, 0.35, 1050.0, 3e-2),    # ABS
+}
+
+
+def rayleigh_for_loss_factor(eta: float, band_hz=PRESET_BAND_HZ) -> tuple[float, float]:
+    """(alpha_K, alpha_M) whose loss factor is exactly eta at both ends of band_hz (Hz)."""
+    w1, w2 = (2 * np.pi * f for f in band_hz)
+    return eta / (w1 + w2), eta * w1 * w2 / (w1 + w2)
+
+
+def material_preset(name: str) -> dict:
+    """{young, poisson, density, damping} of a sound material preset (MATERIALS)."""
+    if name not in MATERIALS:
+        raise OptionError(f"unknown material {name!r}: the presets are {', '.join(MATERIALS)}")
+    E, nu, rho, eta = MATERIALS[name]
+    return {"young": E, "poisson": nu, "density": rho, "damping": rayleigh_for_loss_factor(eta)}
+
+
 def step_drive(tr, x0: np.ndarray, x1: np.ndarray):
     """(j, g) (n_modes,) each: the impulse at the start and the force held over a step of the
     transition `tr` that take the modal state x0 (2, n) to x1 (2, n).  Modes whose 2x2 system is

@@ -30,7 +30,7 @@ BODY = {
     "young": 1e6, "poisson": 0.4, "density": 1000.0, "modes": 20, "damping": None, "mass": "consistent",
     "embed": False, "lattice": None, "max_tets": None, "tet_size": None,
     "position": [0.0, 0.0, 0.0], "orientation": [1.0, 0.0, 0.0, 0.0], "velocity": [0.0, 0.0, 0.0],
-    "angular_velocity": [0.0, 0.0, 0.0], "friction": 0.5, "color": None, "fix_box": None,
+    "angular_velocity": [0.0, 0.0, 0.0], "friction": 0.5, "color": None, "fix_box": None, "material": None,
 }
 JOINT = {"bodies": None, "point": None}
 PIN = {"body": None, "point": None, "release": None}
@@ -187,6 +187,20 @@ def check_scene(raw: dict, base_dir=".", where=None) -> dict:
         Wb = lambda k: where("body", i, k)  # noqa: E731
         _known(b, BODY, where, "body", i)
         bb = {k: b.get(k, v) for k, v in BODY.items()}
+        if bb["material"] is not None:
+            # a preset (modaldef.sound.MATERIALS) fills the elastic constants and the damping the
+            # body does not set itself
+            from ..sound import material_preset
+
+            if not isinstance(bb["material"], str):
+                raise OptionError(f"{Wb('material')} must be a preset name, got {bb['material']!r}")
+            try:
+                preset = material_preset(bb["material"])
+            except OptionError as exc:
+                raise OptionError(f"{Wb('material')}: {exc}") from None
+            for k, v in preset.items():
+                if k not in b:
+                    bb[k] = list(v) if k == "damping" else v
         given = [k for k in ("shape", "model", "mesh") if bb[k] is not None]
         if len(given) != 1:
             raise OptionError(f"{where('body', i, None)} needs exactly one of shape, model, mesh "
