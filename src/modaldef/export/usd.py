@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import os
 import re
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import ModaldefError, OptionError
+from ..fileio import atomic_write
 from .gltf import PALETTE
 
 USD_EXTENSIONS = (".usd", ".usda", ".usdc")
@@ -120,16 +120,10 @@ def write_scene_usd(path, scene, rec: dict) -> Path:
     if suffix not in USD_EXTENSIONS:
         raise OptionError(f"a USD file must end in .usd, .usda or .usdc, got '{path}'")
     stage = scene_stage(scene, rec)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".modaldef-", suffix=suffix, dir=path.parent)
-    os.close(fd)
-    os.unlink(tmp)          # the layer writer creates the file itself
-    try:
+
+    def write(tmp):
+        os.unlink(tmp)                  # the layer writer creates the file itself
         if not stage.GetRootLayer().Export(tmp):
             raise ModaldefError(f"USD could not write '{path}'")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+
+    return atomic_write(path, write)
