@@ -110,3 +110,17 @@ def test_not_debian_without_cholmod_headers_stops_with_one_line(tmp_path, monkey
 def test_makefile_calls_the_preflight_before_pip():
     recipe = (SCRIPT.parents[1] / "Makefile").read_text()
     assert recipe.index("tools/system-packages.sh") < recipe.index("pip install")
+
+
+def test_a_package_named_with_its_command_is_skipped_when_the_command_is_on_path(tmp_path):
+    # NodeSource's nodejs ships node and npm; Debian's npm package conflicts with it, so the CI
+    # asks for "npm/npm": installed only when no npm command exists.
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    (bin_dir / "npm").write_text("#!/bin/sh\n")
+    (bin_dir / "npm").chmod(0o755)
+    p, calls = run(tmp_path, installed=NEEDED, uid=0, args=["npm/npm=JavaScript tools", "nodejs/node=runs JS"])
+    assert p.returncode == 0, p.stderr
+    (cmd,) = installs(calls)
+    assert [a for a in cmd if not a.startswith("-")] == ["install", "nodejs"]
+    assert "nodejs (runs JS)" in p.stdout and "npm" not in p.stdout

@@ -16,7 +16,9 @@
 #
 # Always needed: libsuitesparse-dev, libopenblas0-pthread, build-essential; python3-dev and
 # python3-venv too when PY (default python3) is Debian's own Python.  Extra arguments add
-# packages as NAME=REASON (.ci/run adds the test-only ones this way).
+# packages as NAME=REASON (.ci/run adds the test-only ones this way), or NAME/COMMAND=REASON for a
+# package that is only needed when COMMAND is not on PATH already (Node.js and npm often come from
+# elsewhere, e.g. NodeSource's nodejs, which bundles npm and conflicts with Debian's npm package).
 # MODALDEF_SYSTEM_PACKAGES=skip skips every check.
 set -eu
 
@@ -50,6 +52,10 @@ missing="" why=""
 for spec in "$@"; do
   pkg=${spec%%=*} reason=${spec#*=}
   [ "$reason" = "$spec" ] && reason=""
+  case "$pkg" in
+    */*) cmd=${pkg#*/} pkg=${pkg%%/*}
+         command -v "$cmd" >/dev/null 2>&1 && continue ;;
+  esac
   case " $missing " in *" $pkg "*) continue ;; esac
   # dpkg -s also succeeds for a removed package whose config files remain: read its status.
   if st=$(dpkg -s "$pkg" 2>/dev/null); then
