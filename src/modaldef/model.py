@@ -3,9 +3,10 @@
 The file is a plain ``.npz`` (numpy zip of arrays) read with ``allow_pickle=False``: no code runs
 on load.  Scalars and records (options, provenance, culling) are stored as a JSON string.
 
-Versions: the header's ``format_version`` is 1, the only version any modaldef has written (the
-arrays and header keys have not changed since the first writer).  Another version (none, 0, a newer
-one, a string) is refused with a :class:`ModelFileError` naming the version found, the version read
+Versions: the header's ``format_version`` is 2 (version 1 plus ``mode_rotations``, the modes'
+rotation fields for modal warping).  Version 1 files still load: their rotation fields are
+computed from the stored mesh and modes on load (exactly what precompute stores).  Another version
+(none, 0, a newer one, a string) is refused with a :class:`ModelFileError` naming the version found, the version read
 and the fix: re-run ``modaldef precompute`` on the source mesh (named when the header's provenance
 gives it).  One mechanical migration: version 1 files written before models recorded their up axis
 (``meta["up"]``) are read as z-up, which is what the modaldef that wrote them assumed, with a
@@ -27,7 +28,8 @@ from .errors import ModaldefWarning, ModelFileError
 from .fileio import atomic_savez
 
 FORMAT_NAME = "modaldef-model"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READ_VERSIONS = (1, 2)   # version 1: no mode_rotations (computed on load)
 
 # Array fields, in file order, with their expected rank (None: any).
 _ARRAYS = {
@@ -56,6 +58,9 @@ class ModalModel:
     meta: mass_rule, culling record, options, provenance, timings.
     render_face_uv (n_faces, 3, 2) or None: texture coordinates per face corner (glTF's
     convention: origin at the image's top left), where the input surface had them.
+    mode_rotations (3 n_nodes, n_modes): each mode's rotation field (half the curl of its
+    displacement, per node; modal warping, runtime/warp.py); computed from the mesh and the modes
+    when not given or when its shape no longer matches the modes.
     """
 
     rest_positions: np.ndarray
@@ -82,8 +87,14 @@ class ModalModel:
     mass_rule: str = "consistent"
     meta: dict = field(default_factory=dict)
     render_face_uv: np.ndarray | None = None
+    mode_rotations: np.ndarray | None = None
 
     def __post_init__(self):
+        rot = self.mode_rotations
+        if rot is None or np.shape(rot) != np.shape(self.modes):
+            from .runtime.warp import rotation_field
+
+            object.__setattr__(self, "mode_rotations", rotation_field(self.rest_positions, self.tets, self.modes))
         for f in fields(self):
             v = getattr(self, f.name)
             if isinstance(v, np.ndarray):
@@ -152,6 +163,10 @@ class ModalModel:
         """U W: (3 n_render_vertices, n_modes) modal basis at the render vertices (dense)."""
         return np.asarray(self.render_matrix() @ self.modes, dtype=dtype)
 
+    def render_rotation_basis(self, dtype=np.float32) -> np.ndarray:
+        """U Theta: (3 n_render_vertices, n_modes) rotation vectors of the modes at the render vertices."""
+        return np.asarray(self.render_matrix() @ self.mode_rotations, dtype=dtype)
+
     # ---- summary -----------------------------------------------------------------------
     def summary(self) -> dict:
         """JSON-ready description (what `modaldef info --json` prints)."""
@@ -191,6 +206,7 @@ class ModalModel:
         arrays = {name: np.ascontiguousarray(getattr(self, name)) for name in _ARRAYS}
         if self.render_face_uv is not None:
             arrays["render_face_uv"] = np.ascontiguousarray(self.render_face_uv, np.float64)
+        arrays["mode_rotations"] = np.ascontiguousarray(self.mode_rotations, np.float64)
         return atomic_savez(path, {"header": np.array(json.dumps(header)), **arrays})
 
 
@@ -245,6 +261,14 @@ def load(path: str | os.PathLike) -> ModalModel:
                 if uv.dtype == object:
                     raise ModelFileError(f"'{path}': array 'render_face_uv' holds Python objects; refusing to load it")
                 arrays["render_face_uv"] = uv
+            if header.get("format_version") >= 2:
+                if "mode_rotations" not in data.files:
+                    raise ModelFileError(f"'{path}' is missing array 'mode_rotations' (format version 2 has it): "
+                                         "the file is truncated or was not written by modaldef; re-create it")
+                rot = data["mode_rotations"]
+                if rot.dtype == object:
+                    raise ModelFileError(f"'{path}': array 'mode_rotations' holds Python objects; refusing to load it")
+                arrays["mode_rotations"] = rot
         except ModelFileError:
             raise
         except MemoryError:
@@ -274,7 +298,7 @@ def _source_mesh(header: dict) -> str | None:
 def _check_version(path: Path, header: dict) -> None:
     """Refuse any format version but FORMAT_VERSION, naming the one found, the one read and the fix."""
     ver = header.get("format_version")
-    if type(ver) is int and ver == FORMAT_VERSION:
+    if type(ver) is int and ver in READ_VERSIONS:
         return
     src = _source_mesh(header)
     redo = (f"re-run `modaldef precompute {src}` (the source mesh this model was made from, per its "
@@ -286,11 +310,11 @@ def _check_version(path: Path, header: dict) -> None:
         found = f"model format version {ver}, newer than this modaldef's (written by a later modaldef)"
         redo = f"upgrade modaldef, or {redo}"
     elif type(ver) is int:
-        found = f"model format version {ver}, older than any modaldef wrote (the first was {FORMAT_VERSION})"
+        found = f"model format version {ver}, older than any modaldef wrote (the first was {READ_VERSIONS[0]})"
     else:
         found = f"model format version {ver!r}, not an integer"
-    raise ModelFileError(f"'{path}' has {found}; this modaldef reads model format version {FORMAT_VERSION}: "
-                         f"{redo}")
+    raise ModelFileError(f"'{path}' has {found}; this modaldef reads model format versions "
+                         f"{', '.join(map(str, READ_VERSIONS))}: {redo}")
 
 
 def _migrate(path: Path, meta: dict) -> None:
@@ -358,6 +382,13 @@ def _check_model(path: Path, a: dict, header: dict) -> tuple[dict, dict]:
         a["render_face_uv"] = np.asarray(uv, np.float64)
         if not np.all(np.isfinite(a["render_face_uv"])):
             raise bad("render_face_uv has NaN or infinite texture coordinates")
+    if "mode_rotations" in a:
+        rot = a["mode_rotations"]
+        if rot.shape != (3 * n, k) or rot.dtype.kind not in "fiu":
+            raise bad(f"mode_rotations have shape {rot.shape} ({rot.dtype}), expected (3*{n}, {k}) numbers")
+        a["mode_rotations"] = np.asarray(rot, np.float64)
+        if not np.all(np.isfinite(a["mode_rotations"])):
+            raise bad("mode_rotations hold NaN or infinite values")
     for name, shape in shapes.items():
         if a[name].shape != shape:
             raise bad(f"array '{name}' has shape {a[name].shape}, expected {shape}")

@@ -298,6 +298,11 @@ def precompute(source, *, young: float = DEFAULTS["young"], poisson: float = DEF
     with prog.stage("rigid-body parameters"):
         mp = mass_properties(nodes, tets, mats.density)
 
+    with prog.stage("rotation fields"):             # for modal warping (runtime/warp.py)
+        from .runtime.warp import rotation_field
+
+        rotations = rotation_field(nodes, tets, W)
+
     import scipy
 
     provenance = {"input": str(source) if isinstance(source, (str, os.PathLike)) else type(source).__name__,
@@ -322,6 +327,7 @@ def precompute(source, *, young: float = DEFAULTS["young"], poisson: float = DEF
             render_faces=np.ascontiguousarray(render_faces, np.int64), render_tet=render_tet,
             render_bary=render_bary, mass_rule=opts["mass"],
             render_face_uv=None if face_uv is None else np.ascontiguousarray(face_uv, float),
+            mode_rotations=rotations,
             meta={"culling": {"computed": int(len(res.eigenvalues)), "kept": int(len(keep)), "culled": record},
                   "options": options, "provenance": provenance, "timings_s": prog.times, "up": up},
         )

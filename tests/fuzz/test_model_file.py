@@ -108,7 +108,7 @@ _HEADER_EDITS = [
     lambda h: json.dumps({k: v for k, v in h.items() if k != "mass_rule"}),
     lambda h: json.dumps({**h, "mass_rule": "magic"}), lambda h: json.dumps({**h, "mass_rule": 3}),
     lambda h: json.dumps({**h, "meta": [1]}), lambda h: json.dumps({**h, "meta": "x"}),
-    lambda h: json.dumps({**h, "format_version": 2}), lambda h: json.dumps({**h, "format_version": "1"}),
+    lambda h: json.dumps({**h, "format_version": 3}), lambda h: json.dumps({**h, "format_version": "1"}),
     lambda h: json.dumps({**h, "format": None}), lambda h: json.dumps({**h, "mass_rule": "lumped"}),
     lambda h: json.dumps({**h, "mass": float("nan")}),
 ]

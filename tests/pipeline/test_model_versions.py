@@ -1,10 +1,11 @@
 """Model files from other modaldef versions, and models whose arrays were edited to disagree.
 
-Version 1 is the only model format version any modaldef has written (git history of model.py: the
-arrays and header keys are those of the first writer).  Files written before models recorded their
-up axis (meta "up", added later within version 1) are migrated: read as z-up, with a warning.  Any
-other version is refused with a message naming the version found, the version read, and the fix
-(re-run precompute on the source mesh, named from the file's provenance).
+Version 2 is written (version 1's arrays plus ``mode_rotations``, the modes' rotation fields for
+modal warping).  Version 1 files load: their rotation fields are computed from the stored mesh and
+modes (what precompute stores).  Files written before models recorded their up axis (meta "up",
+added within version 1) are migrated: read as z-up, with a warning.  Any other version is refused
+with a message naming the version found, the versions read, and the fix (re-run precompute on the
+source mesh, named from the file's provenance).
 """
 from __future__ import annotations
 
@@ -49,7 +50,8 @@ def _header(arrays):
 
 def test_fresh_files_record_the_up_axis_and_load_without_warnings(model, tmp_path):
     a = _arrays(model, tmp_path)
-    assert _header(a)["format_version"] == FORMAT_VERSION == 1
+    assert _header(a)["format_version"] == FORMAT_VERSION == 2
+    assert a["mode_rotations"].shape == a["modes"].shape
     assert _header(a)["meta"]["up"] == "z"
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -77,6 +79,34 @@ def test_a_file_from_before_the_up_axis_is_migrated_with_a_warning(model, tmp_pa
     assert again.meta["up"] == "z"
 
 
+def test_a_version_1_file_loads_with_its_rotation_fields_computed(model, tmp_path):
+    # what version 1 writers wrote: no mode_rotations array, format_version 1
+    a = _arrays(model, tmp_path)
+    h = _header(a)
+    h["format_version"] = 1
+    del a["mode_rotations"]
+    p = _write(tmp_path, a, h, name="v1.npz")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        old = modaldef.load(p)
+    np.testing.assert_allclose(old.mode_rotations, model.mode_rotations, rtol=0, atol=1e-12 * np.abs(model.mode_rotations).max())
+    np.testing.assert_array_equal(old.modes, model.modes)
+    # re-saved, it is a version 2 file with the same fields
+    back = modaldef.load(old.save(tmp_path / "v2.npz"))
+    np.testing.assert_array_equal(back.mode_rotations, old.mode_rotations)
+
+
+def test_version_2_refuses_a_missing_or_damaged_rotation_field(model, tmp_path):
+    a = _arrays(model, tmp_path)
+    h = _header(a)
+    rot = a.pop("mode_rotations")
+    with pytest.raises(ModelFileError, match=r"missing array 'mode_rotations'"):
+        modaldef.load(_write(tmp_path, a, h, name="norot.npz"))
+    for bad, match in ((rot[:-3], r"mode_rotations have shape"), (np.where(rot == rot.flat[5], np.nan, rot), r"NaN")):
+        with pytest.raises(ModelFileError, match=match):
+            modaldef.load(_write(tmp_path, a, h, name="badrot.npz", mode_rotations=bad))
+
+
 def test_a_model_made_without_meta_saves_its_up_axis(model, tmp_path):
     import dataclasses
 
@@ -90,7 +120,7 @@ def test_a_model_made_without_meta_saves_its_up_axis(model, tmp_path):
 @pytest.mark.parametrize("version, found, fix", [
     (0, r"format version 0, older than any modaldef wrote", r"re-run `modaldef precompute"),
     (-3, r"format version -3, older", r"re-run `modaldef precompute"),
-    (2, r"format version 2, newer than this modaldef's", r"upgrade modaldef, or re-run `modaldef precompute"),
+    (3, r"format version 3, newer than this modaldef's", r"upgrade modaldef, or re-run `modaldef precompute"),
     ("1", r"format version '1', not an integer", r"re-run `modaldef precompute"),
     (1.0, r"format version 1.0, not an integer", r"re-run `modaldef precompute"),
     (None, r"format version None, not an integer", r"re-run `modaldef precompute"),
@@ -109,7 +139,7 @@ def test_other_versions_are_refused_naming_found_read_and_the_fix(model, tmp_pat
     msg = str(info.value)
     assert str(p) in msg
     assert re.search(found, msg), msg
-    assert f"reads model format version {FORMAT_VERSION}" in msg
+    assert "reads model format versions 1, 2" in msg
     assert re.search(fix, msg), msg
     # the source mesh from the provenance, so the fix can be copied
     assert f"`modaldef precompute {SOURCE}`" in msg and "provenance" in msg
@@ -120,7 +150,7 @@ def test_the_fix_without_a_provenance_names_no_source(model, tmp_path):
     h = _header(a)
     h["format_version"] = 7
     del h["meta"]["provenance"]
-    with pytest.raises(ModelFileError, match=r"version 7, newer.*reads model format version 1: upgrade modaldef, "
+    with pytest.raises(ModelFileError, match=r"version 7, newer.*reads model format versions 1, 2: upgrade modaldef, "
                                              r"or re-run `modaldef precompute` on the source mesh$"):
         modaldef.load(_write(tmp_path, a, h))
 

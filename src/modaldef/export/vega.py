@@ -146,7 +146,7 @@ def read_vega_modes(model, modes_path, eigenvalues_path=None, frequencies_path=N
                              "the model with mass='consistent' from the same .veg")
     free = np.setdiff1d(np.arange(3 * n), fixed)
     res = residuals(K[free][:, free], M[free][:, free], lam, W[free])
-    return dataclasses.replace(model, eigenvalues=lam, modes=W, residuals=np.asarray(res, float),
+    return dataclasses.replace(model, eigenvalues=lam, modes=W, residuals=np.asarray(res, float), mode_rotations=None,
                                meta={**model.meta, "modes_from": {"format": "vega", "modes": str(modes_path),
                                                                   "eigenvalues": str(eig_path),
                                                                   "dropped_rigid": int((~keep).sum())}})

@@ -964,7 +964,8 @@ def _without_modes(m):
     import dataclasses
 
     k = 0
-    return dataclasses.replace(m, eigenvalues=m.eigenvalues[:k], modes=m.modes[:, :k], residuals=m.residuals[:k])
+    return dataclasses.replace(m, eigenvalues=m.eigenvalues[:k], modes=m.modes[:, :k], residuals=m.residuals[:k],
+                               mode_rotations=m.mode_rotations[:, :k])
 
 
 def _joint_rows(joint_refs, joints) -> Rows | None:

@@ -28,6 +28,7 @@ from .constraints import (DEFAULT_RCOND, FEASIBLE_TOL, KINDS, Constraint, Constr
 from .forces import HeldForce, gravity_basis, modal_force, point_vectors
 from .oscillators import Transition, advance, advance_dense, rayleigh_gamma, transition
 from .points import Points, as_points
+from .warp import warp, warp_jacobians, warp_pullback, warp_render, warp_tangent, warped_targets
 
 _ROWS_CACHE = 256         # modal rows kept per simulation (LRU)
 _TRANSITION_CACHE = 16    # transitions kept per simulation (dt, damping, scale, active modes)
@@ -93,9 +94,13 @@ class Simulation:
     at the end of each step where feasible.  Points are :class:`Points` (nodes, render vertices,
     surface points, embedded points); plain integer lists mean node ids.  For a free body this is
     the deformation in the body frame (its rigid motion is the rigid-body simulator's).
+
+    warp: modal warping (runtime/warp.py; settable as ``sim.warp``): positions, forces and
+    constraints use the warped map x = X + R~(Theta z) W z, which keeps bent and twisted shapes
+    from growing; the oscillators are the same.  Off by default (exact linear results).
     """
 
-    def __init__(self, model, dt: float, damping=None):
+    def __init__(self, model, dt: float, damping=None, warp: bool = False):
         self.model = model
         n = model.n_modes
         if n < 1:
@@ -130,7 +135,13 @@ class Simulation:
         self._render_out: np.ndarray | None = None
         self._z32 = np.zeros(n, dtype=np.float32)
         self._sound = None                   # enable_sound(): the modes' audio (modaldef.sound)
+        # Modal warping: off, or on with the rotation rows of points and the nodes' masses.
+        self._warp = False
+        self._rot_cache: OrderedDict = OrderedDict()
+        self._node_mass: np.ndarray | None = None
+        self._warp_loads = False                  # held loads that must be re-rotated every step
         self._configure()
+        self.warp = warp
 
     def __repr__(self) -> str:
         return (f"Simulation({self._k}/{self.n_modes} modes, dt={self._dt:g} s, t={self.state.time:g} s, "
@@ -195,6 +206,20 @@ class Simulation:
         self._configure()
 
     @property
+    def warp(self) -> bool:
+        """Modal warping on (True) or off (False, the linear map); settable at run time."""
+        return self._warp
+
+    @warp.setter
+    def warp(self, value) -> None:
+        if not isinstance(value, (bool, np.bool_)):
+            raise OptionError(f"warp must be True or False, got {value!r}")
+        self._warp = bool(value)
+        self._system = None
+        self._solved = False
+        self._loads_changed()
+
+    @property
     def eigenvalues(self) -> np.ndarray:
         """(n_active_modes,) eigenvalues in use, s lambda_i [(rad/s)^2]."""
         return self._tr.lam
@@ -247,7 +272,7 @@ class Simulation:
         done = 0
         while done < n:
             sound = self._sound
-            reps = 1 if (self._once or self._constraints or sound is not None) else n - done
+            reps = 1 if (self._once or self._constraints or sound is not None or self._warp_loads) else n - done
             if sound is not None:
                 x0, t0 = self._xk.copy(), self.state.time
             g = self._gather_forces()
@@ -313,16 +338,38 @@ class Simulation:
             self._rows_cache.move_to_end(key)
         return rows
 
+    def _rot_rows(self, points: Points) -> np.ndarray:
+        """Rotation rows S Theta (3k, n_modes) of points (their rotation vectors per unit z), cached."""
+        key = points.key
+        rows = self._rot_cache.get(key)
+        if rows is None:
+            rows = np.asarray(points.matrix(self.model) @ self.model.mode_rotations)
+            rows.setflags(write=False)
+            self._rot_cache[key] = rows
+            if len(self._rot_cache) > _ROWS_CACHE:
+                self._rot_cache.popitem(last=False)
+        else:
+            self._rot_cache.move_to_end(key)
+        return rows
+
+    def _point_force(self, p: Points, f: np.ndarray) -> np.ndarray:
+        """Modal force (n_modes,) of world forces f (k, 3) at points p (warped: pulled back, J^T f)."""
+        if self._warp:
+            rows, rot, z = self._rows(p), self._rot_rows(p), self.state.x[0]
+            f_u, f_theta = warp_pullback((rows @ z).reshape(-1, 3), (rot @ z).reshape(-1, 3), f)
+            return rows.T @ f_u.reshape(-1) + rot.T @ f_theta.reshape(-1)
+        return modal_force(self._rows(p), f)
+
     def apply_force(self, points, forces) -> None:
         """Apply forces (k, 3) [N] (or (3,) on every point) at points, held over the next step only."""
         p = as_points(points)
-        self._g_once += modal_force(self._rows(p), point_vectors(forces, len(p)))
+        self._g_once += self._point_force(p, point_vectors(forces, len(p)))
         self._once = True
 
     def apply_impulse(self, points, impulses) -> None:
         """Apply impulses (k, 3) [N s] at points at the start of the next step."""
         p = as_points(points)
-        self._j_once += modal_force(self._rows(p), point_vectors(impulses, len(p), "impulses"))
+        self._j_once += self._point_force(p, point_vectors(impulses, len(p), "impulses"))
         self._once = True
 
     def apply_modal_force(self, g) -> None:
@@ -365,15 +412,35 @@ class Simulation:
         return a
 
     def _loads_changed(self) -> None:
-        g = np.zeros(self.n_modes)
-        if self._gravity is not None:
-            g += self._gravity_basis @ self._gravity
-        for h in self._held:
-            g += modal_force(self._rows(h.points), h.forces)
+        # Warped, a held load turns with the body: it is re-rotated every step (_gather_forces).
+        self._warp_loads = self._warp and (self._gravity is not None or bool(self._held))
+        g = self._held_force()
         self._g_held = g
         self._gk_held = g[:self._k]
         self._held_nonzero = bool(np.any(g != 0.0))
         self._drive_fresh = False
+
+    def _held_force(self) -> np.ndarray:
+        """(n_modes,) modal force of gravity and the held forces in the current state."""
+        g = np.zeros(self.n_modes)
+        if self._gravity is not None:
+            if self._warp:
+                m, z = self.model, self.state.x[0]
+                f = self._node_masses()[:, None] * self._gravity[None, :]
+                f_u, f_theta = warp_pullback((m.modes @ z).reshape(-1, 3), (m.mode_rotations @ z).reshape(-1, 3), f)
+                g += m.modes.T @ f_u.reshape(-1) + m.mode_rotations.T @ f_theta.reshape(-1)
+            else:
+                g += self._gravity_basis @ self._gravity
+        for h in self._held:
+            g += self._point_force(h.points, h.forces)
+        return g
+
+    def _node_masses(self) -> np.ndarray:
+        """(n_nodes,) row sums of M: each node's share of a uniform acceleration's force (any mass rule)."""
+        if self._node_mass is None:
+            e_x = np.tile([1.0, 0.0, 0.0], self.model.n_nodes)
+            self._node_mass = np.asarray(self.model.mass_matrix() @ e_x)[0::3]
+        return self._node_mass
 
     def _release_load(self, handle: HeldForce) -> None:
         self._held = [h for h in self._held if h is not handle]
@@ -464,12 +531,95 @@ class Simulation:
             targets.append(self._weighted_target(c))
             r0 += rp.shape[0]
             f0 += rf.shape[0]
-        fac = factor_constraints(np.vstack(psi), np.concatenate(kinds), np.vstack(phi), self._tr,
-                                 self.constraint_rcond)
-        return {"factor": fac, "row_slices": row_slices, "force_slices": force_slices,
-                "target_w": np.concatenate(targets), "zvg": np.empty((3, k)), "rhs": np.empty(r0),
-                "y": np.empty(fac.rank), "forces": np.zeros(f0), "gc": np.empty(k),
-                "g_total": np.empty(k), "resid": np.empty(r0), "rcond": self.constraint_rcond}
+        psi_all, kinds_all = np.vstack(psi), np.concatenate(kinds)
+        fac = factor_constraints(psi_all, kinds_all, np.vstack(phi), self._tr, self.constraint_rcond)
+        system = {"factor": fac, "row_slices": row_slices, "force_slices": force_slices,
+                  "target_w": np.concatenate(targets), "zvg": np.empty((3, k)), "rhs": np.empty(r0),
+                  "y": np.empty(fac.rank), "forces": np.zeros(f0), "gc": np.empty(k),
+                  "g_total": np.empty(k), "resid": np.empty(r0), "rcond": self.constraint_rcond}
+        if self._warp:
+            system["warp"] = self._warp_system(psi_all, kinds_all, fac)
+        return system
+
+    def _warp_system(self, psi_all: np.ndarray, kinds_all: np.ndarray, fac: ConstraintFactor) -> dict:
+        """What the warped constraint solve needs, fixed while the constraint set and the step are.
+
+        At the end of the step a modal quantity of kind K (z, z', z'') is cz_K z + cv_K z' +
+        cg_K (g0 + gc), and the linear solve's modal force for weighted targets w y is
+        gc = R (w y - predict [z z' g0]), R = modal left.  So every point's linear displacement u
+        and rotation theta (and their rates) after the step are affine in the linear targets y:
+        u_K = u0_K + A_K y, theta_K = theta0_K + G_K y, with A_K = psi diag(cg_K) R diag(w) and
+        G_K = Theta diag(cg_K) R diag(w) (each (m, m))."""
+        k = self._k
+        rot = np.vstack([self._rot_rows(c.points)[:, :k] for c in self._constraints])
+        coef = np.stack([np.stack(self._tr.coefficients(kind)) for kind in KINDS])   # (3 kinds, 3, k)
+        resp = fac.modal @ fac.left                                                  # (k, m)
+        used = sorted({0, *np.unique(kinds_all).tolist()})                           # positions always
+        A = {K: (psi_all * coef[K, 2]) @ resp * fac.weights for K in used}
+        G = {K: (rot * coef[K, 2]) @ resp * fac.weights for K in used}
+        size = float(np.linalg.norm(np.ptp(self.model.rest_positions, axis=0))) or 1.0
+        dt = self._dt
+        # The rows' natural sizes: the body's size, per second, per second squared.
+        scale = np.array([size, size / dt, size / dt ** 2])[kinds_all]
+        return {"psi": psi_all, "rot": rot, "kinds": kinds_all, "coef": coef, "response": resp,
+                "used": used, "A": A, "G": G, "scale": scale, "y": None, "iterations": 0}
+
+    def _warped_target(self, s: dict, zvg: np.ndarray) -> np.ndarray:
+        """(m,) weighted linear targets whose warped images meet the constraints' targets (Newton).
+
+        Position rows ask X + R~(theta) u = target; velocity and acceleration rows ask that the
+        warp's tangent map of (u, theta) applied to the rates equals the target; everything at the
+        end of the step, affine in the linear targets y (see _warp_system)."""
+        wsys, fac = s["warp"], s["factor"]
+        w = fac.weights
+        wanted = s["target_w"] / w                                    # unweighted: d = target - rest, v, a
+        coef, kinds, used, A, G = wsys["coef"], wsys["kinds"], wsys["used"], wsys["A"], wsys["G"]
+        psi, rot, resp = wsys["psi"], wsys["rot"], wsys["response"]
+        gc0 = resp @ (fac.predict @ zvg.reshape(-1))
+        q0 = {K: coef[K][0] * zvg[0] + coef[K][1] * zvg[1] + coef[K][2] * (zvg[2] - gc0) for K in used}
+        u0 = {K: psi @ q0[K] for K in used}
+        t0 = {K: rot @ q0[K] for K in used}
+        P = len(kinds) // 3
+
+        def evaluate(y):
+            u, th = (u0[0] + A[0] @ y).reshape(P, 3), (t0[0] + G[0] @ y).reshape(P, 3)
+            x, Rt, D = warp_jacobians(u, th)
+            out = x.reshape(-1)
+            J = np.empty((len(y), len(y)))
+            for K in used:
+                # Rates: the tangent map at the end-of-step shape times their own change (their
+                # Jacobian leaves out the tangent's own change: quasi-Newton for rate rows).
+                JK = (np.einsum("pij,pjm->pim", Rt, A[K].reshape(P, 3, -1))
+                      + np.einsum("pij,pjm->pim", D, G[K].reshape(P, 3, -1))).reshape(3 * P, -1)
+                rows = kinds == K
+                J[rows] = JK[rows]
+                if K:
+                    rate = (np.einsum("pij,pj->pi", Rt, (u0[K] + A[K] @ y).reshape(P, 3))
+                            + np.einsum("pij,pj->pi", D, (t0[K] + G[K] @ y).reshape(P, 3)))
+                    out[rows] = rate.reshape(-1)[rows]
+            return out, J
+
+        y, r, it = warped_targets(evaluate, wanted if wsys["y"] is None else wsys["y"], wanted, wsys["scale"])
+        if wsys["y"] is not None and not np.all(np.abs(r) <= 1e-9 * wsys["scale"]):
+            # the warm start (last step's answer) failed, e.g. after a jump of the targets: retry
+            # from the linear targets and keep the better of the two
+            y2, r2, it2 = warped_targets(evaluate, wanted, wanted, wsys["scale"])
+            if float(r2 @ r2) < float(r @ r):
+                y, r, it = y2, r2, it + it2
+        lam = self._tr.lam
+
+        def strain(y):                       # strain energy of the end-of-step shape for targets y
+            q = q0[0] + coef[0][2] * (resp @ (w * y))
+            return float(lam @ (q * q))
+
+        if not np.all(np.abs(r) <= 1e-9 * wsys["scale"]) or strain(y) > 4.0 * strain(wanted) + 1e-300:
+            # Not met (a set the warped shapes cannot reach), or met only by a far-off shape
+            # (the warped map has other, wildly bent solutions): take the linear targets, which
+            # keep the shape the linear solve's, and report the miss.
+            v, _ = evaluate(wanted)
+            y, r = wanted.copy(), v - wanted
+        wsys["y"], wsys["iterations"], wsys["residual"] = y, it, r
+        return w * y
 
     def constraint_report(self) -> ConstraintReport | None:
         """How the last step met its constraints (None before a constrained step)."""
@@ -501,6 +651,9 @@ class Simulation:
     def _gather_forces(self) -> np.ndarray | None:
         """Modal force of this step (k,), or None when there is none; impulses kick the velocities."""
         k = self._k
+        if self._warp_loads:
+            self._g_held[:] = self._held_force()
+            self._drive_fresh = False
         if self._once:
             self._xk[1] += self._j_once[:k]
             np.add(self._g_held[:k], self._g_once[:k], out=self._g[:k])
@@ -521,13 +674,16 @@ class Simulation:
             zvg[2] = 0.0
         else:
             zvg[2] = g
+        target = self._warped_target(s, zvg) if "warp" in s else s["target_w"]
         np.dot(fac.predict, zvg.reshape(-1), out=rhs)
-        np.subtract(s["target_w"], rhs, out=rhs)
+        np.subtract(target, rhs, out=rhs)
         np.dot(fac.left, rhs, out=y)
         np.dot(fac.right, y, out=s["forces"])
         np.dot(fac.modal, y, out=gc)
         np.dot(fac.gain, gc, out=s["resid"])
         np.subtract(rhs, s["resid"], out=s["resid"])
+        if "warp" in s:                       # the warped rows' miss, weighted like the linear one
+            np.multiply(fac.weights, s["warp"]["residual"], out=s["resid"])
         self._solved = True
         return np.add(zvg[2], gc, out=s["g_total"])
 
@@ -579,12 +735,20 @@ class Simulation:
 
     # ==== output =============================================================================
     def displacements(self) -> np.ndarray:
-        """(n_nodes, 3) node displacements W z [m] (a new array)."""
-        return (self.model.modes @ self.state.x[0]).reshape(-1, 3)
+        """(n_nodes, 3) node displacements W z [m] (warped: R~(Theta z) W z) (a new array)."""
+        u = (self.model.modes @ self.state.x[0]).reshape(-1, 3)
+        if self._warp:
+            return warp(u, (self.model.mode_rotations @ self.state.x[0]).reshape(-1, 3))
+        return u
 
     def velocities(self) -> np.ndarray:
-        """(n_nodes, 3) node velocities W z' [m/s] (a new array)."""
-        return (self.model.modes @ self.state.x[1]).reshape(-1, 3)
+        """(n_nodes, 3) node velocities W z' [m/s] (warped: the warp's tangent map on z') (a new array)."""
+        m, z, zd = self.model, self.state.x[0], self.state.x[1]
+        v = (m.modes @ zd).reshape(-1, 3)
+        if self._warp:
+            return warp_tangent((m.modes @ z).reshape(-1, 3), (m.mode_rotations @ z).reshape(-1, 3), v,
+                                (m.mode_rotations @ zd).reshape(-1, 3))
+        return v
 
     def positions(self) -> np.ndarray:
         """(n_nodes, 3) world node positions, rest + displacement [m]."""
@@ -593,19 +757,34 @@ class Simulation:
     def point_positions(self, points) -> np.ndarray:
         """(k, 3) world positions of points (rest + displacement) [m]."""
         p = as_points(points)
-        return p.rest_positions(self.model) + (self._rows(p) @ self.state.x[0]).reshape(-1, 3)
+        u = (self._rows(p) @ self.state.x[0]).reshape(-1, 3)
+        if self._warp:
+            u = warp(u, (self._rot_rows(p) @ self.state.x[0]).reshape(-1, 3))
+        return p.rest_positions(self.model) + u
 
     def point_velocities(self, points) -> np.ndarray:
         """(k, 3) velocities of points [m/s]."""
         p = as_points(points)
-        return (self._rows(p) @ self.state.x[1]).reshape(-1, 3)
+        z, zd = self.state.x[0], self.state.x[1]
+        v = (self._rows(p) @ zd).reshape(-1, 3)
+        if self._warp:
+            rot = self._rot_rows(p)
+            return warp_tangent((self._rows(p) @ z).reshape(-1, 3), (rot @ z).reshape(-1, 3), v,
+                                (rot @ zd).reshape(-1, 3))
+        return v
 
     def prepare_render(self) -> None:
-        """Build the dense float32 render basis U W (once; the first surface_positions() calls it)."""
+        """Build the dense float32 render basis U W (once; the first surface_positions() calls it),
+        and with warping on U Theta beside it: (n_modes, 2, 3 n_render_vertices)."""
         if self._render_basis is None:
             self._render_basis = np.ascontiguousarray(self.model.render_basis(np.float32).T)
             self._render_rest = np.ascontiguousarray(self.model.render_vertices, dtype=np.float32).reshape(-1)
             self._render_out = np.empty((self.model.n_render_vertices, 3), dtype=np.float32)
+        if self._warp and getattr(self, "_render_warp_basis", None) is None:
+            m = self.model
+            both = np.stack([self._render_basis, m.render_rotation_basis(np.float32).T], axis=1)
+            self._render_warp_basis = np.ascontiguousarray(both)
+            self._render_warp_out = np.empty((2, m.n_render_vertices, 3), dtype=np.float32)
 
     def surface_positions(self, out: np.ndarray | None = None) -> np.ndarray:
         """(n_render_vertices, 3) float32 world positions of the render vertices, ready to draw.
@@ -618,6 +797,12 @@ class Simulation:
         flat = buf.reshape(-1)
         k = self._k
         np.copyto(self._z32[:k], self.state.x[0, :k], casting="same_kind")
+        if self._warp:                     # u and theta in one product, then R~(theta) u per vertex
+            ut = self._render_warp_out
+            np.dot(self._z32[:k], self._render_warp_basis[:k].reshape(k, -1), out=ut.reshape(-1))
+            np.copyto(flat, self._render_rest)
+            warp_render(ut[0], ut[1], buf)
+            return buf
         np.dot(self._z32[:k], self._render_basis[:k], out=flat)
         np.add(flat, self._render_rest, out=flat)
         return buf
@@ -632,19 +817,21 @@ class Simulation:
         "kinetic" of the frame (0: anchored), "elastic" of the modes (strain and deformation
         kinetic energy; with M-orthonormal modes the physical energy), "potential" of gravity's
         work on the deformation (0 without gravity)."""
-        pe = 0.0
-        if self._gravity is not None:
-            pe = -float((self._gravity_basis[:self._k] @ self._gravity) @ self.state.x[0, :self._k])
         return {"kinetic": np.zeros(1), "elastic": np.array([float(self.modal_energy().sum())]),
-                "potential": np.array([pe])}
+                "potential": np.array([self._gravity_energy()])}
+
+    def _gravity_energy(self) -> float:
+        """-(work of gravity on the deformation) [J]: -sum_i m_i g . d_i (d warped when warping)."""
+        if self._gravity is None:
+            return 0.0
+        if self._warp:
+            return -float(self._node_masses() @ (self.displacements() @ self._gravity))
+        return -float((self._gravity_basis[:self._k] @ self._gravity) @ self.state.x[0, :self._k])
 
     def energy(self) -> float:
         """Total mechanical energy [J]: the sum of energies() (the modes' kinetic and strain
         energy, less gravity's work on the deformation when gravity is on), as Scene.energy()."""
-        e = float(self.modal_energy().sum())
-        if self._gravity is not None:
-            e -= float((self._gravity_basis[:self._k] @ self._gravity) @ self.state.x[0, :self._k])
-        return e
+        return float(self.modal_energy().sum()) + self._gravity_energy()
 
     @property
     def gravity(self) -> np.ndarray:

@@ -1,0 +1,268 @@
+"""Modal warping (Choi & Ko, "Modal Warping", IEEE TVCG 2005): linear modes without the linear artefacts.
+
+Linear modes move every point along a straight line, so a bent bar grows longer and a twisted one
+swells.  Modal warping keeps the modal dynamics (the oscillators are untouched) and changes only
+the map from modal coordinates z to positions: each point's linear displacement u = W z is taken
+in a local frame that turns with the small-strain rotation field of the modes.
+
+- The **rotation field** of mode i is half the curl of its displacement field: per linear tet
+  (constant gradient) omega_t = 1/2 sum_a grad(lambda_a) x w_a, averaged over the tets around a
+  node weighted by volume (:func:`rotation_field`, computed once by precompute and stored in the
+  model as ``mode_rotations`` (3 n_nodes, n_modes), node-major like the modes).
+- A point with linear displacement u and rotation vector theta = Theta z (theta = |theta|) is drawn at
+
+      x = X + R~(theta) u,   R~ = I + (1 - cos t)/t^2 [theta]x + (t - sin t)/t^3 [theta]x^2
+
+  R~ is the mean of the rotations exp(s [theta]x) for s in [0, 1]: the displacement integrated
+  along a path on which the point turns steadily to theta (Choi & Ko's closed form, :func:`warp`).
+  A pure twist then moves points along exact arcs (no swelling); to first order in z x = X + u.
+- **Forces** are pulled back through the warp: a world force f at a point drives the modes as
+  g = J^T f with J = d x / d z (:func:`warp_pullback`), the virtual work of f on the drawn motion,
+  so a load that keeps its world direction stops bending a beam that has turned towards it, and
+  a conservative load (gravity) keeps the energy balance.  (Choi & Ko rotate f into the local frame,
+  g = W^T R(theta)^T f; against CalculiX NLGEOM on a cantilever the pull-back is closer: 2.4 % vs
+  2.9 % of the length at 40 % deflection.)
+- **Constraints** (a dragged or pinned point) are met in the warped configuration: the linear
+  constraint solve is kept, and Newton's method finds the linear targets whose warped images are
+  the requested targets (:func:`warped_targets`).
+
+Shapes: points are rows of (k, 3) arrays; every function here is vectorized over points (and any
+leading axes).  Derivatives are analytic (tests check them against complex-step derivatives).
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+# Below this |theta|^2 the coefficients use their Taylor series (the closed forms cancel there).
+_SERIES_T2 = 2.5e-3
+
+
+def _coefficients(t2: np.ndarray):
+    """(s, a, b, da, db) for t^2 = |theta|^2 (n,): s = sin t / t, a = (1 - cos t) / t^2,
+    b = (t - sin t) / t^3, and da, db their derivatives by t^2; Taylor series where t^2 is small
+    (errors below 1e-15 there; the closed forms lose at most ~1e-12 relative above it)."""
+    t2 = np.asarray(t2, dtype=float)
+    small = t2 < _SERIES_T2
+    ts = np.where(small, 1.0, t2)                  # keep the closed forms away from 0
+    t = np.sqrt(ts)
+    sin_t = np.sin(t)
+    s = sin_t / t
+    a = (1.0 - np.cos(t)) / ts
+    b = (t - sin_t) / (ts * t)
+    da = (s - 2.0 * a) / (2.0 * ts)
+    db = (a - 3.0 * b) / (2.0 * ts)
+    if small.any():
+        x = t2[small]
+        s[small] = 1.0 - x / 6.0 * (1.0 - x / 20.0 * (1.0 - x / 42.0 * (1.0 - x / 72.0)))
+        a[small] = 0.5 * (1.0 - x / 12.0 * (1.0 - x / 30.0 * (1.0 - x / 56.0 * (1.0 - x / 90.0))))
+        b[small] = (1.0 - x / 20.0 * (1.0 - x / 42.0 * (1.0 - x / 72.0 * (1.0 - x / 110.0)))) / 6.0
+        da[small] = (-1.0 / 24.0) * (1.0 - x / 15.0 * (1.0 - 3.0 * x / 112.0 * (1.0 - 2.0 * x / 135.0)))
+        db[small] = (-1.0 / 120.0) * (1.0 - x / 21.0 * (1.0 - x / 48.0 * (1.0 - 2.0 * x / 165.0)))
+    return s, a, b, da, db
+
+
+def _cross(a, b):
+    """a x b over the last axis (3,) (np.cross is slow on many short rows)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape), np.result_type(a, b))
+    np.subtract(a1 * b2, a2 * b1, out=out[..., 0])
+    np.subtract(a2 * b0, a0 * b2, out=out[..., 1])
+    np.subtract(a0 * b1, a1 * b0, out=out[..., 2])
+    return out
+
+
+def _dot(a, b):
+    return np.einsum("...c,...c->...", a, b)
+
+
+def warp(u, theta):
+    """Warped displacements R~(theta) u: u, theta (..., 3) -> (..., 3)."""
+    u = np.asarray(u, dtype=float)
+    theta = np.asarray(theta, dtype=float)
+    _, a, b, _, _ = _coefficients(_dot(theta, theta))
+    tu = _cross(theta, u)
+    return u + a[..., None] * tu + b[..., None] * _cross(theta, tu)
+
+
+def rotate_to_local(f, theta):
+    """R(theta)^T f, with R = exp([theta]x): world vectors f (..., 3) into the points' local frames."""
+    f = np.asarray(f, dtype=float)
+    theta = np.asarray(theta, dtype=float)
+    s, a, _, _, _ = _coefficients(_dot(theta, theta))
+    tf = _cross(theta, f)
+    return f - s[..., None] * tf + a[..., None] * _cross(theta, tf)
+
+
+def rotate_to_world(f, theta):
+    """R(theta) f: local vectors f (..., 3) to world (the inverse of :func:`rotate_to_local`)."""
+    return rotate_to_local(f, -np.asarray(theta))
+
+
+def warp_tangent(u, theta, du, dtheta):
+    """The change of R~(theta) u along (du, dtheta), all (..., 3): R~ du + d(R~ u)/d theta dtheta
+    (a warped velocity, from the linear velocity du and the rotation rate dtheta)."""
+    u, theta, du, dtheta = (np.asarray(v, dtype=float) for v in (u, theta, du, dtheta))
+    _, a, b, da, db = _coefficients(_dot(theta, theta))
+    a, b, da, db = a[..., None], b[..., None], da[..., None], db[..., None]
+    tu = _cross(theta, u)
+    ttu = _cross(theta, tu)
+    tdu = _cross(theta, du)
+    tu_dot = _dot(theta, u)[..., None]
+    s_dot = 2.0 * _dot(theta, dtheta)[..., None]              # d(t^2)
+    return (du + a * tdu + b * _cross(theta, tdu)
+            + a * _cross(dtheta, u)
+            + b * (dtheta * tu_dot + theta * _dot(dtheta, u)[..., None] - u * s_dot)
+            + s_dot * (da * tu + db * ttu))
+
+
+def warp_pullback(u, theta, f):
+    """(f_u, f_theta), each (..., 3): a world force f (..., 3) at points with linear displacement
+    u and rotation theta, pulled back through the warp: f_u = R~^T f, f_theta = (d(R~ u)/d theta)^T f,
+    so f . dx = f_u . du + f_theta . dtheta (virtual work) and the modal force is W^T f_u + Theta^T f_theta."""
+    u, theta, f = (np.asarray(v, dtype=float) for v in (u, theta, f))
+    _, a, b, da, db = _coefficients(_dot(theta, theta))
+    a, b, da, db = a[..., None], b[..., None], da[..., None], db[..., None]
+    tu = _cross(theta, u)
+    ttu = _cross(theta, tu)
+    tf = _cross(theta, f)
+    f_u = f - a * tf + b * _cross(theta, tf)                  # R~^T = I - a [theta]x + b [theta]x^2
+    f_theta = (a * _cross(u, f)
+               + b * (_dot(theta, u)[..., None] * f + u * _dot(theta, f)[..., None] - 2.0 * theta * _dot(u, f)[..., None])
+               + 2.0 * theta * (da * _dot(tu, f)[..., None] + db * _dot(ttu, f)[..., None]))
+    return f_u, f_theta
+
+
+def warp_jacobians(u, theta):
+    """(x, Rt, D) at k points, u, theta (k, 3): x (k, 3) = R~(theta) u, Rt (k, 3, 3) = R~(theta),
+    D (k, 3, 3) = d(R~(theta) u)/d theta; the warped displacement moves by Rt du + D dtheta."""
+    u = np.asarray(u, dtype=float)
+    theta = np.asarray(theta, dtype=float)
+    _, a, b, da, db = _coefficients(_dot(theta, theta))
+    tu = _cross(theta, u)
+    ttu = _cross(theta, tu)
+    x = u + a[:, None] * tu + b[:, None] * ttu
+    # [theta]x and [u]x as matrices; R~ = I + a [theta]x + b [theta]x^2.
+    k = len(u)
+    T = np.zeros((k, 3, 3))
+    T[:, 0, 1], T[:, 0, 2], T[:, 1, 2] = -theta[:, 2], theta[:, 1], -theta[:, 0]
+    T[:, 1, 0], T[:, 2, 0], T[:, 2, 1] = theta[:, 2], -theta[:, 1], theta[:, 0]
+    U = np.zeros((k, 3, 3))
+    U[:, 0, 1], U[:, 0, 2], U[:, 1, 2] = -u[:, 2], u[:, 1], -u[:, 0]
+    U[:, 1, 0], U[:, 2, 0], U[:, 2, 1] = u[:, 2], -u[:, 1], u[:, 0]
+    eye = np.eye(3)
+    Rt = eye + a[:, None, None] * T + b[:, None, None] * (T @ T)
+    # d(theta x u) = -[u]x dtheta; d(theta x (theta x u)) = ((theta.u) I + theta u^T - 2 u theta^T) dtheta.
+    D = (-a[:, None, None] * U
+         + b[:, None, None] * (_dot(theta, u)[:, None, None] * eye + theta[:, :, None] * u[:, None, :]
+                               - 2.0 * u[:, :, None] * theta[:, None, :])
+         + 2.0 * (da[:, None] * tu + db[:, None] * ttu)[:, :, None] * theta[:, None, :])
+    return x, Rt, D
+
+
+# ---- precompute ---------------------------------------------------------------------------
+def rotation_field(nodes: np.ndarray, tets: np.ndarray, modes: np.ndarray, chunk: int = 8192) -> np.ndarray:
+    """(3 n_nodes, n_modes) float64: per-node rotation vectors per unit modal coordinate.
+
+    nodes (n_nodes, 3); tets (n_tets, 4); modes (3 n_nodes, n_modes) node-major.  Per tet the
+    rotation is half the curl of the (linear) displacement field, 1/2 sum_a grad(lambda_a) x w_a;
+    a node takes the volume-weighted mean of its tets' (nodes in no tet get zero)."""
+    nodes = np.asarray(nodes, dtype=float)
+    tets = np.asarray(tets, dtype=np.int64)
+    n, r = nodes.shape[0], modes.shape[1]
+    W = np.asarray(modes, dtype=float).reshape(n, 3, r)
+    out = np.zeros((n, 3, r))
+    weight = np.zeros(n)
+    for s in range(0, len(tets), chunk):
+        T = tets[s:s + chunk]
+        x = nodes[T]                                                   # (c, 4, 3)
+        D = np.transpose(x[:, 1:] - x[:, :1], (0, 2, 1))               # (c, 3, 3) columns x_a - x_0
+        vol6 = np.linalg.det(D)
+        ok = np.abs(vol6) > 0
+        Dinv = np.zeros_like(D)
+        Dinv[ok] = np.linalg.inv(D[ok])
+        g = np.empty((len(T), 4, 3))                                   # grad lambda_a
+        g[:, 1:] = Dinv
+        g[:, 0] = -Dinv.sum(axis=1)
+        w = W[T]                                                       # (c, 4, 3, r)
+        # 1/2 sum_a g_a x w_a, with the cross product written out over the component axis.
+        ga = g[:, :, :, None]
+        om = 0.5 * np.stack([(ga[:, :, 1] * w[:, :, 2] - ga[:, :, 2] * w[:, :, 1]).sum(1),
+                             (ga[:, :, 2] * w[:, :, 0] - ga[:, :, 0] * w[:, :, 2]).sum(1),
+                             (ga[:, :, 0] * w[:, :, 1] - ga[:, :, 1] * w[:, :, 0]).sum(1)], axis=1)
+        vol = np.abs(vol6) / 6.0
+        A = sp.csr_matrix((np.repeat(vol, 4), (T.ravel(), np.repeat(np.arange(len(T)), 4))),
+                          shape=(n, len(T)))
+        out += (A @ om.reshape(len(T), 3 * r)).reshape(n, 3, r)
+        weight += np.asarray(A.sum(axis=1)).ravel()
+    out /= np.where(weight > 0, weight, 1.0)[:, None, None]
+    return out.reshape(3 * n, r)
+
+
+# ---- constraints --------------------------------------------------------------------------
+def warped_targets(evaluate, y0, targets, scale, tol: float = 1e-12, max_iter: int = 8):
+    """Gauss-Newton for the linear targets y whose warped images meet the requested targets.
+
+    evaluate(y) -> (values (m,), jacobian (m, m)): the warped values of the constrained rows when
+    the linear constraint solve is given targets y (m,), and d values / d y.  y0: the start (last
+    step's answer, or the targets themselves).  Stops when every row is within tol * scale (scale
+    (m,) or a scalar: the rows' natural sizes, e.g. the body's size for positions).  A step that
+    does not lower the residual's 2-norm is halved (up to 8 times), and a set that cannot be met
+    stops at its least-squares compromise instead of diverging.
+    Returns (y, residual (m,), iterations)."""
+    y = np.array(y0, dtype=float)
+    v, J = evaluate(y)
+    r = v - targets
+    norm = float(r @ r)
+    limit = tol * np.asarray(scale)
+    for it in range(max_iter):
+        if np.all(np.abs(r) <= limit):
+            return y, r, it
+        step = None
+        try:
+            step = np.linalg.solve(J, r)
+        except np.linalg.LinAlgError:
+            pass
+        if step is None or not np.all(np.abs(step) < 1e6 * (np.abs(r).max() + np.abs(y).max())):
+            step = np.linalg.pinv(J, rcond=1e-9) @ r       # a degenerate set: least squares
+        for _ in range(8):
+            y_new = y - step
+            v, J_new = evaluate(y_new)
+            r_new = v - targets
+            n_new = float(r_new @ r_new)
+            if n_new < norm:
+                break
+            step *= 0.5
+        else:
+            return y, r, it + 1                   # no descent left: the least-squares compromise
+        stalled = n_new > (1.0 - 1e-3) * norm     # a set that cannot be met: the compromise is reached
+        y, r, norm, J = y_new, r_new, n_new, J_new
+        if stalled:
+            return y, r, it + 1
+    return y, r, max_iter
+
+
+def warp_render(u: np.ndarray, theta: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """out += R~(theta) u for many float32 points (the per-frame surface): u, theta, out (n, 3) float32.
+
+    The same map as :func:`warp`, written for speed: float32 coefficients with their series below
+    t^2 = 0.1 (float32 cancellation stays below 1e-6 relative of the warp's correction there)."""
+    t2 = np.einsum("ij,ij->i", theta, theta)
+    small = t2 < 0.1
+    t = np.sqrt(t2)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        a = (1.0 - np.cos(t)) / t2
+        b = (t - np.sin(t)) / (t2 * t)
+    if small.any():
+        ts = t2[small]
+        a[small] = 0.5 * (1.0 - ts / 12.0 * (1.0 - ts / 30.0 * (1.0 - ts / 56.0)))
+        b[small] = (1.0 - ts / 20.0 * (1.0 - ts / 42.0 * (1.0 - ts / 72.0))) / 6.0
+    tu = _cross(theta, u)
+    ttu = _cross(theta, tu)
+    tu *= a[:, None]
+    ttu *= b[:, None]
+    out += u
+    out += tu
+    out += ttu
+    return out
