@@ -34,7 +34,8 @@ FULL = dict(spec="box:1,0.25,0.01:266,66,2", modes=40)
 QUICK = dict(spec="box:1,0.25,0.01:60,15,2", modes=40)
 CLAMP_X0 = [(-1.0, -1.0, -1.0, 1e-6, 2.0, 2.0)]
 DT = 1.0 / 60.0
-GOALS = dict(step_us=20.0, render_ratio=1.5, constrained_ms=0.5, implicit_speedup=100.0)
+GOALS = dict(step_us=20.0, render_ratio=1.5, constrained_ms=0.5, implicit_speedup=100.0, warp_render_ratio=3.0,
+             warp_drag_ms=1.0)
 
 
 def median_time(fn, calls: int, repeats: int) -> float:
@@ -197,7 +198,54 @@ def run_modal(model, repeats: int):
                      f"{t_first * 1e3:.2f} ms", "", None))
         h.release()
 
+    rows += run_warped(model, sim, t_render, far, repeats)
     return rows, sim, t_step, t_render, corner, tip_force
+
+
+def run_warped(model, sim, t_render: float, far: np.ndarray, repeats: int) -> list[tuple]:
+    """Modal warping: the warped surface against the linear one, a warped step with the held
+    load, and 8 dragged points met in the warped shape."""
+    from modaldef.runtime import Points
+
+    rows = []
+    sim.reset()
+    sim.warp = True
+    sim.step(30)                                   # a bent state (the held tip force)
+    sim.surface_positions()
+    t_warp = median_time(sim.surface_positions, 20, repeats)
+    ratio = t_warp / t_render
+    rows.append((f"warped surface reconstruction ({model.n_render_vertices:,} vertices x {model.n_modes} modes, "
+                 "u and theta in one float32 product, then R~(theta) u)", f"{t_warp * 1e6:.0f} us", "", None))
+    rows.append(("  warped / linear reconstruction", f"{ratio:.2f}x", f"<= {GOALS['warp_render_ratio']}x",
+                 ratio <= GOALS["warp_render_ratio"]))
+    t_step = median_time(sim.step, 200, repeats)
+    rows.append(("warped step (held tip force re-pulled back through the warp each step)",
+                 f"{t_step * 1e6:.0f} us", "", None))
+    sim.reset()
+    rng = np.random.default_rng(1)
+    pts = Points.vertices(np.sort(rng.choice(far, 8, replace=False)))
+    start = sim.point_positions(pts)
+    h = sim.drag(pts, start)
+    sim.step()
+    phase = np.linspace(0, 2 * np.pi, 240)
+    targets = start[None] + 0.05 * np.stack([0 * phase, np.sin(phase), 1 - np.cos(phase)], 1)[:, None, :]
+    it = {"k": 0, "worst": 0.0, "iters": []}
+
+    def solve_step():
+        k = it["k"] = (it["k"] + 1) % len(targets)
+        h.move(targets[k])
+        sim.step()
+        it["worst"] = max(it["worst"], float(np.abs(sim.point_positions(pts) - targets[k]).max()))
+        it["iters"].append(sim._system["warp"]["iterations"])
+    t_con = median_time(solve_step, 200, repeats)
+    t_check = median_time(lambda: sim.point_positions(pts), 200, repeats)   # the check inside, taken off
+    t_con -= t_check
+    rows.append((f"8 dragged points, warped (targets on a 5 cm circle; worst miss {it['worst']:.0e} m, "
+                 f"Newton iterations median {int(np.median(it['iters']))}): move + solve + step",
+                 f"{t_con * 1e3:.3f} ms", f"< {GOALS['warp_drag_ms']} ms", t_con * 1e3 < GOALS["warp_drag_ms"]))
+    h.release()
+    sim.warp = False
+    return rows
 
 
 def run_implicit(model, t_step, t_render, corner, tip_force, repeats: int):
@@ -237,7 +285,9 @@ def write_readme(text: str) -> None:
              "float32 matrix-vector product into a preallocated buffer), so it can beat the copy.  The 100 "
              "dragged points give 300 constrained DOFs for 40 modes: the solve is least squares and is "
              "flagged infeasible; the 8-point row is a feasible set, met to round-off.  The implicit step "
-             "is the best of default and single-threaded BLAS.\n")
+             "is the best of default and single-threaded BLAS.  Warped rows: `Simulation(model, dt, warp=True)` "
+             "(modal warping, runtime/warp.py); the warped drag meets its targets in the warped shape by "
+             "Newton's method on the linear targets.\n")
     replace_section("runtime", f"## Runtime\n\nRegenerate with `{COMMAND}` (medians of repeats; the precompute of "
                     f"the model is cached between runs).\n\n{text}{notes}")
 

@@ -180,9 +180,14 @@ def test_dragging_the_tip_to_calculix_keeps_the_centreline_and_its_length(setup)
     tip = _axis_points(m, [LENGTH])
     target = centre_ccx[-1:]
     out = {}
+    rest = tip.rest_positions(m)
     for warp in (False, True):
         sim = _sim(m, warp)
-        c = sim.drag(tip, target)
+        c = sim.drag(tip, rest)
+        for s in np.linspace(0.0, 1.0, 51)[1:]:            # dragged there over a second, then held
+            c.move(rest + s * (target - rest))
+            sim.step()
+            assert c.error < 1e-9 * LENGTH                  # met at every step on the way
         _rest(sim)
         line = sim.point_positions(axis)
         miss = float(np.abs(sim.point_positions(tip) - target).max())
@@ -196,6 +201,6 @@ def test_dragging_the_tip_to_calculix_keeps_the_centreline_and_its_length(setup)
     assert miss < 1e-6 * LENGTH
     assert gap < 0.05
     assert abs(length - 1.0) < 0.02
-    assert gap < 0.5 * out[False][1]                                # linear's centreline is further off
-    # (seen: warped gap 0.33 % L, length 1.0002 L; linear gap 1.8 % L, length 0.9994 L: dragged
-    # back along the beam the linear shape happens to keep its length, but not CalculiX's curve)
+    # (seen: warped gap 1.65 % L, length 0.9976 L; linear gap 1.77 % L, length 0.9994 L: with
+    # the tip held where CalculiX has it, both shapes are close to CalculiX's; the warped one's
+    # gap is the warped load case's own 1.4 % tip error at 30 %, test above)

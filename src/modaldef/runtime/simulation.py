@@ -35,6 +35,13 @@ _TRANSITION_CACHE = 16    # transitions kept per simulation (dt, damping, scale,
 # Up to this many modes a step is one dense (2n x 2n) matrix-vector product (fewer calls than the
 # per-mode form, which takes over for larger models where the dense map would cost O(n^2)).
 DENSE_MAX_MODES = 96
+# A warped position constraint is taken only with each point's linear displacement y within
+# WARP_REACH |d| of its target displacement d (rotations up to 2 rad); the warped map also has
+# far-off, wildly turned solutions.
+WARP_REACH = 1.7
+# Warped constraints are met to this fraction of the body's size (its diagonal; per dt and dt^2
+# for velocity and acceleration rows): 1e-11 m on a 1 m body.
+WARP_TOL = 1e-11
 
 
 @dataclass
@@ -538,88 +545,171 @@ class Simulation:
                   "y": np.empty(fac.rank), "forces": np.zeros(f0), "gc": np.empty(k),
                   "g_total": np.empty(k), "resid": np.empty(r0), "rcond": self.constraint_rcond}
         if self._warp:
-            system["warp"] = self._warp_system(psi_all, kinds_all, fac)
+            system["warp"] = self._warp_system(psi_all, kinds_all)
         return system
 
-    def _warp_system(self, psi_all: np.ndarray, kinds_all: np.ndarray, fac: ConstraintFactor) -> dict:
-        """What the warped constraint solve needs, fixed while the constraint set and the step are.
-
-        At the end of the step a modal quantity of kind K (z, z', z'') is cz_K z + cv_K z' +
-        cg_K (g0 + gc), and the linear solve's modal force for weighted targets w y is
-        gc = R (w y - predict [z z' g0]), R = modal left.  So every point's linear displacement u
-        and rotation theta (and their rates) after the step are affine in the linear targets y:
-        u_K = u0_K + A_K y, theta_K = theta0_K + G_K y, with A_K = psi diag(cg_K) R diag(w) and
-        G_K = Theta diag(cg_K) R diag(w) (each (m, m))."""
+    def _warp_system(self, psi_all: np.ndarray, kinds_all: np.ndarray) -> dict:
+        """What the warped constraint solve needs while the constraint set and the step stay."""
         k = self._k
-        rot = np.vstack([self._rot_rows(c.points)[:, :k] for c in self._constraints])
         coef = np.stack([np.stack(self._tr.coefficients(kind)) for kind in KINDS])   # (3 kinds, 3, k)
-        resp = fac.modal @ fac.left                                                  # (k, m)
-        used = sorted({0, *np.unique(kinds_all).tolist()})                           # positions always
-        A = {K: (psi_all * coef[K, 2]) @ resp * fac.weights for K in used}
-        G = {K: (rot * coef[K, 2]) @ resp * fac.weights for K in used}
         size = float(np.linalg.norm(np.ptp(self.model.rest_positions, axis=0))) or 1.0
         dt = self._dt
-        # The rows' natural sizes: the body's size, per second, per second squared.
-        scale = np.array([size, size / dt, size / dt ** 2])[kinds_all]
-        return {"psi": psi_all, "rot": rot, "kinds": kinds_all, "coef": coef, "response": resp,
-                "used": used, "A": A, "G": G, "scale": scale, "y": None, "iterations": 0}
+        weights = np.array([row_weight(kind, dt) for kind in KINDS])[kinds_all]
+        return {"psi": psi_all, "kinds": kinds_all, "coef": coef, "weights": weights,
+                "used": sorted({0, *np.unique(kinds_all).tolist()}),             # positions always
+                "rot": np.vstack([self._rot_rows(c.points)[:, :k] for c in self._constraints]),
+                "phi_lin": np.vstack([self._rows(c.force_points)[:, :k] for c in self._constraints]),
+                "phi_rot": np.vstack([self._rot_rows(c.force_points)[:, :k] for c in self._constraints]),
+                # the rows' natural sizes: the body's size, per second, per second squared
+                "scale": np.array([size, size / dt, size / dt ** 2])[kinds_all],
+                "y": None, "iterations": 0, "residual": np.zeros(len(kinds_all)), "linear": False,
+                "wanted": None, "offset": None}
 
-    def _warped_target(self, s: dict, zvg: np.ndarray) -> np.ndarray:
-        """(m,) weighted linear targets whose warped images meet the constraints' targets (Newton).
-
-        Position rows ask X + R~(theta) u = target; velocity and acceleration rows ask that the
-        warp's tangent map of (u, theta) applied to the rates equals the target; everything at the
-        end of the step, affine in the linear targets y (see _warp_system)."""
-        wsys, fac = s["warp"], s["factor"]
-        w = fac.weights
-        wanted = s["target_w"] / w                                    # unweighted: d = target - rest, v, a
-        coef, kinds, used, A, G = wsys["coef"], wsys["kinds"], wsys["used"], wsys["A"], wsys["G"]
-        psi, rot, resp = wsys["psi"], wsys["rot"], wsys["response"]
-        gc0 = resp @ (fac.predict @ zvg.reshape(-1))
-        q0 = {K: coef[K][0] * zvg[0] + coef[K][1] * zvg[1] + coef[K][2] * (zvg[2] - gc0) for K in used}
-        u0 = {K: psi @ q0[K] for K in used}
-        t0 = {K: rot @ q0[K] for K in used}
+    def _warped_values_now(self, wsys: dict) -> np.ndarray:
+        """(m,) the constrained rows' warped values in the present state (start of the step)."""
+        kinds, psi, rot = wsys["kinds"], wsys["psi"], wsys["rot"]
+        z, zd = self._xk[0], self._xk[1]
         P = len(kinds) // 3
+        u, th = (psi @ z).reshape(P, 3), (rot @ z).reshape(P, 3)
+        out = warp(u, th).reshape(-1)
+        if np.any(kinds != 0):          # velocities now (acceleration rows: the caller's)
+            v = warp_tangent(u, th, (psi @ zd).reshape(P, 3), (rot @ zd).reshape(P, 3)).reshape(-1)
+            out[kinds == 1] = v[kinds == 1]
+        return out
 
-        def evaluate(y):
-            u, th = (u0[0] + A[0] @ y).reshape(P, 3), (t0[0] + G[0] @ y).reshape(P, 3)
-            x, Rt, D = warp_jacobians(u, th)
-            out = x.reshape(-1)
-            J = np.empty((len(y), len(y)))
+    def _warped_values(self, s: dict) -> np.ndarray:
+        """(m,) the constrained rows' warped values after this step, for the step's modal force
+        s["g_total"] (positions: R~ u, the displacement from rest; rates: the tangent map)."""
+        wsys, k = s["warp"], self._k
+        coef, kinds, psi, rot = wsys["coef"], wsys["kinds"], wsys["psi"], wsys["rot"]
+        zvg = s["zvg"].copy()
+        zvg[2] = s["g_total"]
+        q = np.einsum("kcr,cr->kr", coef, zvg)
+        P = len(kinds) // 3
+        u, th = (psi @ q[0]).reshape(P, 3), (rot @ q[0]).reshape(P, 3)
+        out = warp(u, th).reshape(-1)
+        for K in (1, 2):
+            rows = kinds == K
+            if rows.any():
+                out[rows] = warp_tangent(u, th, (psi @ q[K]).reshape(P, 3), (rot @ q[K]).reshape(P, 3)).reshape(-1)[rows]
+        return out
+
+    def _warped_constraint_forces(self, s: dict, zvg: np.ndarray) -> np.ndarray | None:
+        """(k,) modal force of the constraints, met in the warped shape; None when not met.
+
+        The forces f act at the force points along the warp's Jacobian at the step's start,
+        Phi = R~ W_p + D Theta_p (world forces pulled back: they do no work along the
+        constraint's own manifold, which would pump energy), so gc = Phi^T f, and a modal quantity
+        of kind K after the step is q_K = pred_K + cg_K gc.  The unknowns are the constrained
+        rows' linear values y after the step (linear displacements, or their rates), which the
+        linear solve L f = y - psi pred (L = psi diag(cg) Phi^T, m x m; least squares when
+        over-determined) turns into forces: so q_K = c_K + B_K y is affine in y.  Position rows
+        ask X + R~(Theta q) W q = target, velocity and acceleration rows that the warp's tangent
+        map applied to q', q'' equals the target.  Newton's method on y starts from the last
+        step's y (positions move smoothly) and else from the targets themselves (the linear
+        answer).  An answer is taken when it meets every row and stays near the linear answer
+        (each point's |y - d| <= WARP_REACH |d|: the warped map also has far-off, wildly turned
+        solutions)."""
+        wsys = s["warp"]
+        k = self._k
+        coef, kinds, used, wrow = wsys["coef"], wsys["kinds"], wsys["used"], wsys["weights"]
+        psi, rot, lin, frot = wsys["psi"], wsys["rot"], wsys["phi_lin"], wsys["phi_rot"]
+        P, F = len(kinds) // 3, lin.shape[0] // 3
+        z = self._xk[0]
+        _, Rt, D = warp_jacobians((lin @ z).reshape(F, 3), (frot @ z).reshape(F, 3))
+        phi = (np.einsum("fij,fjr->fir", Rt, lin.reshape(F, 3, k))
+               + np.einsum("fij,fjr->fir", D, frot.reshape(F, 3, k))).reshape(3 * F, k)
+        pred = np.einsum("kcr,cr->kr", coef, zvg)                 # (3 kinds, k): each kind without gc
+        wanted = s["target_w"] / wrow                             # d = target - rest, v, a
+        L, base = np.empty((len(kinds), 3 * F)), np.empty(len(kinds))
+        for K in used:
+            rows = kinds == K
+            L[rows] = (psi[rows] * coef[K, 2]) @ phi.T
+            base[rows] = psi[rows] @ pred[K]
+        if L.shape[0] == L.shape[1]:
+            try:
+                L_inv = np.linalg.inv(L)
+            except np.linalg.LinAlgError:
+                L_inv = np.linalg.pinv(L, rcond=1e-12)
+        else:                                  # weighted least squares, minimum-norm forces
+            L_inv = np.linalg.pinv(L * wrow[:, None], rcond=1e-12) * wrow[None, :]
+        to_gc = phi.T @ L_inv                                     # (k, m): gc per unit y
+        B = {K: coef[K, 2][:, None] * to_gc for K in used}
+        c = {K: pred[K] - B[K] @ base for K in used}
+
+        # u and theta of every point (and their rates) as affine maps of y: [psi; Theta] (c + B y).
+        both = np.vstack([psi, rot])                              # (2m, k)
+        c_ut = {K: both @ c[K] for K in used}
+        B_ut = {K: both @ B[K] for K in used}                     # (2m, m)
+        m = len(kinds)
+        rate_rows = [(K, kinds == K) for K in used[1:]]
+
+        def values(y):
+            ut = c_ut[0] + B_ut[0] @ y
+            u, th = ut[:m].reshape(P, 3), ut[m:].reshape(P, 3)
+            out = warp(u, th).reshape(-1)
+            for K, rows in rate_rows:
+                dut = c_ut[K] + B_ut[K] @ y
+                out[rows] = warp_tangent(u, th, dut[:m].reshape(P, 3), dut[m:].reshape(P, 3)).reshape(-1)[rows]
+            return out
+
+        def jacobian(y):
+            ut = c_ut[0] + B_ut[0] @ y
+            _, Rp, Dp = warp_jacobians(ut[:m].reshape(P, 3), ut[m:].reshape(P, 3))
+            J = np.empty((m, m))
             for K in used:
-                # Rates: the tangent map at the end-of-step shape times their own change (their
-                # Jacobian leaves out the tangent's own change: quasi-Newton for rate rows).
-                JK = (np.einsum("pij,pjm->pim", Rt, A[K].reshape(P, 3, -1))
-                      + np.einsum("pij,pjm->pim", D, G[K].reshape(P, 3, -1))).reshape(3 * P, -1)
+                # rate rows: the tangent map at the end-of-step shape times the rate's own change
+                # (their Jacobian leaves out the tangent's change: quasi-Newton for them)
+                JK = (np.einsum("pij,pjn->pin", Rp, B_ut[K][:m].reshape(P, 3, m))
+                      + np.einsum("pij,pjn->pin", Dp, B_ut[K][m:].reshape(P, 3, m))).reshape(m, m)
+                if len(used) == 1:
+                    return JK
                 rows = kinds == K
                 J[rows] = JK[rows]
-                if K:
-                    rate = (np.einsum("pij,pj->pi", Rt, (u0[K] + A[K] @ y).reshape(P, 3))
-                            + np.einsum("pij,pj->pi", D, (t0[K] + G[K] @ y).reshape(P, 3)))
-                    out[rows] = rate.reshape(-1)[rows]
-            return out, J
+            return J
 
-        y, r, it = warped_targets(evaluate, wanted if wsys["y"] is None else wsys["y"], wanted, wsys["scale"])
-        if wsys["y"] is not None and not np.all(np.abs(r) <= 1e-9 * wsys["scale"]):
-            # the warm start (last step's answer) failed, e.g. after a jump of the targets: retry
-            # from the linear targets and keep the better of the two
-            y2, r2, it2 = warped_targets(evaluate, wanted, wanted, wsys["scale"])
-            if float(r2 @ r2) < float(r @ r):
-                y, r, it = y2, r2, it + it2
-        lam = self._tr.lam
+        scale = wsys["scale"]
+        pos = (kinds == 0).reshape(P, 3)[:, 0]                   # points under position constraints
+        d_len = np.linalg.norm(wanted.reshape(P, 3)[pos], axis=1)
 
-        def strain(y):                       # strain energy of the end-of-step shape for targets y
-            q = q0[0] + coef[0][2] * (resp @ (w * y))
-            return float(lam @ (q * q))
+        def good(y, r):
+            # R~(theta) y = d turns y by at most |theta| (and shortens it a little): |y - d| <=
+            # 2 sin(|theta| / 2) |d| / (shortening); 1.7 |d| allows rotations of 2 rad
+            if not np.all(np.abs(r) <= 1e-9 * scale):
+                return False
+            off = np.linalg.norm((y - wanted).reshape(P, 3)[pos], axis=1)
+            return bool(np.all(off <= WARP_REACH * d_len + 1e-9 * scale[0]))
 
-        if not np.all(np.abs(r) <= 1e-9 * wsys["scale"]) or strain(y) > 4.0 * strain(wanted) + 1e-300:
-            # Not met (a set the warped shapes cannot reach), or met only by a far-off shape
-            # (the warped map has other, wildly bent solutions): take the linear targets, which
-            # keep the shape the linear solve's, and report the miss.
-            v, _ = evaluate(wanted)
-            y, r = wanted.copy(), v - wanted
-        wsys["y"], wsys["iterations"], wsys["residual"] = y, it, r
-        return w * y
+        it = 0
+        last = wsys["y"]
+        starts = ((last,) if last is not None and last.shape == wanted.shape else ()) + (wanted,)
+        goal = wanted
+        for frac in (1.0, 0.5, 0.25, 0.125, 0.0625):
+            if frac < 1.0:
+                # Too far for one step (a jump of the targets) or out of reach: move towards the
+                # targets from where the rows are now, as far as a warped answer goes (reported
+                # as a miss; the next steps go on from there).
+                goal = now + frac * (wanted - now)
+            for start in starts:
+                y, r, it_s = warped_targets(values, jacobian, start, goal, scale, tol=WARP_TOL)
+                it += it_s
+                if good(y, r):
+                    break
+            if good(y, r):
+                break
+            if frac == 1.0:
+                now = self._warped_values_now(wsys)
+                now[kinds == 2] = wanted[kinds == 2]
+        wsys["iterations"] = it
+        if not good(y, r):
+            return None
+        r = r + goal - wanted                                     # the miss of the wanted targets
+        f = L_inv @ (y - base)
+        wsys["residual"] = r
+        wsys["wanted"], wsys["y"] = wanted, y
+        s["forces"][:] = f
+        s["resid"][:] = r * wrow
+        return phi.T @ f
 
     def constraint_report(self) -> ConstraintReport | None:
         """How the last step met its constraints (None before a constrained step)."""
@@ -627,9 +717,13 @@ class Simulation:
             return None
         s = self._system
         fac: ConstraintFactor = s["factor"]
-        scale = max(float(np.abs(s["target_w"]).max()), float(np.abs(s["target_w"] - s["rhs"]).max()))
-        res = float(np.abs(s["resid"]).max())
-        rel = res / scale if scale > 0 else (0.0 if res == 0 else np.inf)
+        if "warp" in s:                  # relative to the rows' natural sizes (the body's size, ...)
+            wsys = s["warp"]
+            rel = float(np.abs(wsys["residual"] / wsys["scale"]).max())
+        else:
+            scale = max(float(np.abs(s["target_w"]).max()), float(np.abs(s["target_w"] - s["rhs"]).max()))
+            res = float(np.abs(s["resid"]).max())
+            rel = res / scale if scale > 0 else (0.0 if res == 0 else np.inf)
         return ConstraintReport(feasible=bool(rel <= FEASIBLE_TOL), rank=fac.rank, n_rows=fac.n_rows,
                                 n_force_dofs=int(fac.right.shape[0]), residual=rel,
                                 truncated=int(fac.singular.size - fac.rank))
@@ -674,18 +768,40 @@ class Simulation:
             zvg[2] = 0.0
         else:
             zvg[2] = g
-        target = self._warped_target(s, zvg) if "warp" in s else s["target_w"]
+        if "warp" in s and not s["warp"]["linear"]:
+            gc_w = self._warped_constraint_forces(s, zvg)
+            if gc_w is not None:
+                gc[:] = gc_w
+                self._solved = True
+                return np.add(zvg[2], gc, out=s["g_total"])
+            # Not met in the warped shape (a target beyond its reach, e.g. one that would stretch
+            # the body, or met only by far-off bent answers): from this step until the constraint
+            # set changes, the linear constraint is met (linear displacement = target - rest),
+            # which is always stable; switching back and forth would pump energy into the body.
+            # It continues from where the points are (their linear displacement now) and follows
+            # the targets' moves, so the switch makes no jump.  The report gives the warped miss.
+            wsys = s["warp"]
+            wsys["linear"] = True
+            if wsys["wanted"] is not None:
+                here = wsys["psi"] @ self._xk[0]
+                wsys["offset"] = np.where(wsys["kinds"] == 0, here - wsys["wanted"], 0.0)
+        target_w = s["target_w"]
+        if "warp" in s and s["warp"]["offset"] is not None:
+            target_w = target_w + s["warp"]["weights"] * s["warp"]["offset"]
         np.dot(fac.predict, zvg.reshape(-1), out=rhs)
-        np.subtract(target, rhs, out=rhs)
+        np.subtract(target_w, rhs, out=rhs)
         np.dot(fac.left, rhs, out=y)
         np.dot(fac.right, y, out=s["forces"])
         np.dot(fac.modal, y, out=gc)
         np.dot(fac.gain, gc, out=s["resid"])
         np.subtract(rhs, s["resid"], out=s["resid"])
-        if "warp" in s:                       # the warped rows' miss, weighted like the linear one
-            np.multiply(fac.weights, s["warp"]["residual"], out=s["resid"])
         self._solved = True
-        return np.add(zvg[2], gc, out=s["g_total"])
+        g_total = np.add(zvg[2], gc, out=s["g_total"])
+        if "warp" in s:                           # the miss of the warped shape
+            wsys = s["warp"]
+            wsys["residual"] = self._warped_values(s) - s["target_w"] / wsys["weights"]
+            np.multiply(wsys["residual"], wsys["weights"], out=s["resid"])
+        return g_total
 
     def _oscillate(self, g: np.ndarray | None, reps: int) -> None:
         """Advance the active modes reps steps with g held (exact transition)."""

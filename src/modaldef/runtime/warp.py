@@ -34,32 +34,57 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-# Below this |theta|^2 the coefficients use their Taylor series (the closed forms cancel there).
-_SERIES_T2 = 2.5e-3
+# Below these |theta|^2 the coefficients use their Taylor series (the closed forms cancel
+# there): s, a, b below 1e-4 (closed forms keep ~1e-11 relative there, the 3-term series
+# ~1e-17), their derivatives da, db below 1e-2 (closed ~1e-11, 4-term series ~1e-16).
+_SERIES_T2 = 1e-4
+_SERIES_T2_DERIVATIVES = 1e-2
 
 
-def _coefficients(t2: np.ndarray):
-    """(s, a, b, da, db) for t^2 = |theta|^2 (n,): s = sin t / t, a = (1 - cos t) / t^2,
-    b = (t - sin t) / t^3, and da, db their derivatives by t^2; Taylor series where t^2 is small
-    (errors below 1e-15 there; the closed forms lose at most ~1e-12 relative above it)."""
+def _coefficients(t2: np.ndarray, derivatives: bool = True):
+    """(s, a, b[, da, db]) for t^2 = |theta|^2 (n,): s = sin t / t, a = (1 - cos t) / t^2,
+    b = (t - sin t) / t^3, and da, db their derivatives by t^2; Taylor series where t^2 is small."""
     t2 = np.asarray(t2, dtype=float)
-    small = t2 < _SERIES_T2
-    ts = np.where(small, 1.0, t2)                  # keep the closed forms away from 0
-    t = np.sqrt(ts)
+    lo = float(t2.min()) if t2.size else 1.0
+    out = _blend(t2, lo, _SERIES_T2, _closed, _series)
+    if derivatives:
+        out += _blend(t2, lo, _SERIES_T2_DERIVATIVES, _closed_derivatives, _series_derivatives)
+    return out
+
+
+def _blend(t2, lo, limit, closed, series):
+    if lo >= limit:
+        return closed(t2)
+    small = t2 < limit
+    if small.all():
+        return series(t2)
+    out = closed(np.where(small, 1.0, t2))         # keep the closed forms away from 0
+    for c, sc in zip(out, series(t2[small])):
+        c[small] = sc
+    return out
+
+
+def _closed(t2):
+    t = np.sqrt(t2)
     sin_t = np.sin(t)
-    s = sin_t / t
-    a = (1.0 - np.cos(t)) / ts
-    b = (t - sin_t) / (ts * t)
-    da = (s - 2.0 * a) / (2.0 * ts)
-    db = (a - 3.0 * b) / (2.0 * ts)
-    if small.any():
-        x = t2[small]
-        s[small] = 1.0 - x / 6.0 * (1.0 - x / 20.0 * (1.0 - x / 42.0 * (1.0 - x / 72.0)))
-        a[small] = 0.5 * (1.0 - x / 12.0 * (1.0 - x / 30.0 * (1.0 - x / 56.0 * (1.0 - x / 90.0))))
-        b[small] = (1.0 - x / 20.0 * (1.0 - x / 42.0 * (1.0 - x / 72.0 * (1.0 - x / 110.0)))) / 6.0
-        da[small] = (-1.0 / 24.0) * (1.0 - x / 15.0 * (1.0 - 3.0 * x / 112.0 * (1.0 - 2.0 * x / 135.0)))
-        db[small] = (-1.0 / 120.0) * (1.0 - x / 21.0 * (1.0 - x / 48.0 * (1.0 - 2.0 * x / 165.0)))
-    return s, a, b, da, db
+    return sin_t / t, (1.0 - np.cos(t)) / t2, (t - sin_t) / (t2 * t)
+
+
+def _closed_derivatives(t2):
+    s, a, b = _closed(t2)
+    return (s - 2.0 * a) / (2.0 * t2), (a - 3.0 * b) / (2.0 * t2)
+
+
+def _series(x):
+    """s, a, b as Taylor series in x = t^2 (three terms)."""
+    return (1.0 - x / 6.0 * (1.0 - x / 20.0), 0.5 - x / 24.0 * (1.0 - x / 30.0),
+            1.0 / 6.0 - x / 120.0 * (1.0 - x / 42.0))
+
+
+def _series_derivatives(x):
+    """da, db as Taylor series in x = t^2 (four terms)."""
+    return ((-1.0 / 24.0) * (1.0 - x / 15.0 * (1.0 - 3.0 * x / 112.0 * (1.0 - 2.0 * x / 135.0))),
+            (-1.0 / 120.0) * (1.0 - x / 21.0 * (1.0 - x / 48.0 * (1.0 - 2.0 * x / 165.0))))
 
 
 def _cross(a, b):
@@ -81,7 +106,7 @@ def warp(u, theta):
     """Warped displacements R~(theta) u: u, theta (..., 3) -> (..., 3)."""
     u = np.asarray(u, dtype=float)
     theta = np.asarray(theta, dtype=float)
-    _, a, b, _, _ = _coefficients(_dot(theta, theta))
+    _, a, b = _coefficients(_dot(theta, theta), derivatives=False)
     tu = _cross(theta, u)
     return u + a[..., None] * tu + b[..., None] * _cross(theta, tu)
 
@@ -90,7 +115,7 @@ def rotate_to_local(f, theta):
     """R(theta)^T f, with R = exp([theta]x): world vectors f (..., 3) into the points' local frames."""
     f = np.asarray(f, dtype=float)
     theta = np.asarray(theta, dtype=float)
-    s, a, _, _, _ = _coefficients(_dot(theta, theta))
+    s, a, _ = _coefficients(_dot(theta, theta), derivatives=False)
     tf = _cross(theta, f)
     return f - s[..., None] * tf + a[..., None] * _cross(theta, tf)
 
@@ -139,25 +164,39 @@ def warp_jacobians(u, theta):
     D (k, 3, 3) = d(R~(theta) u)/d theta; the warped displacement moves by Rt du + D dtheta."""
     u = np.asarray(u, dtype=float)
     theta = np.asarray(theta, dtype=float)
-    _, a, b, da, db = _coefficients(_dot(theta, theta))
+    t2 = np.einsum("kc,kc->k", theta, theta)
+    _, a, b, da, db = _coefficients(t2)
     tu = _cross(theta, u)
-    ttu = _cross(theta, tu)
+    ttu = theta * np.einsum("kc,kc->k", theta, u)[:, None] - u * t2[:, None]     # theta x (theta x u)
     x = u + a[:, None] * tu + b[:, None] * ttu
-    # [theta]x and [u]x as matrices; R~ = I + a [theta]x + b [theta]x^2.
-    k = len(u)
-    T = np.zeros((k, 3, 3))
-    T[:, 0, 1], T[:, 0, 2], T[:, 1, 2] = -theta[:, 2], theta[:, 1], -theta[:, 0]
-    T[:, 1, 0], T[:, 2, 0], T[:, 2, 1] = theta[:, 2], -theta[:, 1], theta[:, 0]
-    U = np.zeros((k, 3, 3))
-    U[:, 0, 1], U[:, 0, 2], U[:, 1, 2] = -u[:, 2], u[:, 1], -u[:, 0]
-    U[:, 1, 0], U[:, 2, 0], U[:, 2, 1] = u[:, 2], -u[:, 1], u[:, 0]
-    eye = np.eye(3)
-    Rt = eye + a[:, None, None] * T + b[:, None, None] * (T @ T)
+    # R~ = I + a [theta]x + b [theta]x^2, with [theta]x^2 = theta theta^T - t^2 I.
+    Rt = b[:, None, None] * theta[:, :, None] * theta[:, None, :]
+    diag = 1.0 - b * t2
+    Rt[:, 0, 0] += diag
+    Rt[:, 1, 1] += diag
+    Rt[:, 2, 2] += diag
+    at = a[:, None] * theta
+    Rt[:, 0, 1] -= at[:, 2]
+    Rt[:, 0, 2] += at[:, 1]
+    Rt[:, 1, 2] -= at[:, 0]
+    Rt[:, 1, 0] += at[:, 2]
+    Rt[:, 2, 0] -= at[:, 1]
+    Rt[:, 2, 1] += at[:, 0]
     # d(theta x u) = -[u]x dtheta; d(theta x (theta x u)) = ((theta.u) I + theta u^T - 2 u theta^T) dtheta.
-    D = (-a[:, None, None] * U
-         + b[:, None, None] * (_dot(theta, u)[:, None, None] * eye + theta[:, :, None] * u[:, None, :]
-                               - 2.0 * u[:, :, None] * theta[:, None, :])
-         + 2.0 * (da[:, None] * tu + db[:, None] * ttu)[:, :, None] * theta[:, None, :])
+    bt = b[:, None] * theta
+    D = bt[:, :, None] * u[:, None, :] - 2.0 * (b[:, None] * u)[:, :, None] * theta[:, None, :]
+    D += (2.0 * (da[:, None] * tu + db[:, None] * ttu))[:, :, None] * theta[:, None, :]
+    diag = b * np.einsum("kc,kc->k", theta, u)
+    D[:, 0, 0] += diag
+    D[:, 1, 1] += diag
+    D[:, 2, 2] += diag
+    au = a[:, None] * u
+    D[:, 0, 1] += au[:, 2]
+    D[:, 0, 2] -= au[:, 1]
+    D[:, 1, 2] += au[:, 0]
+    D[:, 1, 0] -= au[:, 2]
+    D[:, 2, 0] += au[:, 1]
+    D[:, 2, 1] -= au[:, 0]
     return x, Rt, D
 
 
@@ -201,44 +240,55 @@ def rotation_field(nodes: np.ndarray, tets: np.ndarray, modes: np.ndarray, chunk
 
 
 # ---- constraints --------------------------------------------------------------------------
-def warped_targets(evaluate, y0, targets, scale, tol: float = 1e-12, max_iter: int = 8):
-    """Gauss-Newton for the linear targets y whose warped images meet the requested targets.
+def warped_targets(values, jacobian, y0, targets, scale, tol: float = 1e-12, max_iter: int = 12):
+    """Newton's method for the linear targets y whose warped images meet the requested targets.
 
-    evaluate(y) -> (values (m,), jacobian (m, m)): the warped values of the constrained rows when
-    the linear constraint solve is given targets y (m,), and d values / d y.  y0: the start (last
+    values(y) -> (m,): the warped values of the constrained rows when the linear constraint
+    solve is given targets y (m,); jacobian(y) -> (m, m): d values / d y.  y0: the start (last
     step's answer, or the targets themselves).  Stops when every row is within tol * scale (scale
-    (m,) or a scalar: the rows' natural sizes, e.g. the body's size for positions).  A step that
-    does not lower the residual's 2-norm is halved (up to 8 times), and a set that cannot be met
-    stops at its least-squares compromise instead of diverging.
-    Returns (y, residual (m,), iterations)."""
+    (m,) or a scalar: the rows' natural sizes, e.g. the body's size for positions).  The Jacobian
+    is kept while each step cuts the residual tenfold (chord steps: one values call each) and
+    recomputed otherwise.  A step that does not lower the residual's 2-norm is halved (up to 8
+    times); a set that cannot be met stops at its least-squares compromise instead of
+    diverging, and within 1000 tol of the targets a step that does not help ends the solve (the
+    round-off floor).  Returns (y, residual (m,), iterations)."""
     y = np.array(y0, dtype=float)
-    v, J = evaluate(y)
-    r = v - targets
+    r = values(y) - targets
     norm = float(r @ r)
     limit = tol * np.asarray(scale)
+    inv, fresh = None, False
     for it in range(max_iter):
         if np.all(np.abs(r) <= limit):
             return y, r, it
-        step = None
-        try:
-            step = np.linalg.solve(J, r)
-        except np.linalg.LinAlgError:
-            pass
-        if step is None or not np.all(np.abs(step) < 1e6 * (np.abs(r).max() + np.abs(y).max())):
-            step = np.linalg.pinv(J, rcond=1e-9) @ r       # a degenerate set: least squares
-        for _ in range(8):
+        if inv is None:
+            J = jacobian(y)
+            try:
+                inv = np.linalg.inv(J)
+                if not np.all(np.isfinite(inv)):
+                    raise np.linalg.LinAlgError
+            except np.linalg.LinAlgError:
+                inv = np.linalg.pinv(J, rcond=1e-9)          # a degenerate set: least squares
+            fresh = True
+        step = inv @ r
+        tries = 1 if np.all(np.abs(r) <= 1e3 * limit) else 8
+        for _ in range(tries):
             y_new = y - step
-            v, J_new = evaluate(y_new)
-            r_new = v - targets
+            r_new = values(y_new) - targets
             n_new = float(r_new @ r_new)
             if n_new < norm:
                 break
             step *= 0.5
         else:
+            if not fresh:                         # a stale Jacobian: retry with a fresh one
+                inv = None
+                continue
             return y, r, it + 1                   # no descent left: the least-squares compromise
         stalled = n_new > (1.0 - 1e-3) * norm     # a set that cannot be met: the compromise is reached
-        y, r, norm, J = y_new, r_new, n_new, J_new
-        if stalled:
+        if n_new > 1e-2 * norm:                   # slow: refresh the Jacobian for the next step
+            inv = None
+        fresh = False
+        y, r, norm = y_new, r_new, n_new
+        if stalled and inv is not None:
             return y, r, it + 1
     return y, r, max_iter
 
