@@ -22,6 +22,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, help="override the scene's duration [s]")
     p.add_argument("--fps", type=float, default=None, help="override the scene's output frame rate")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--warp", action="store_true", help="modal warping for every body (as `warp = true` on each [[body]])")
     return p
 
 
@@ -41,6 +42,8 @@ def run(args) -> int:
         raise OptionError(f"--fps must be > 0, got {args.fps}")
     t0 = time.perf_counter()
     scene = Scene.from_toml(args.scene)
+    if args.warp:
+        scene.set_warp(None, True)
     t1 = time.perf_counter()
     if out.suffix.lower() == ".wav" and scene.sound is None:
         scene.enable_sound()                    # (the file's [sound] table sets where and how)

@@ -26,6 +26,9 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("model", metavar="MODEL|SCENE.toml",
                    help="model file (.npz), mesh file, built-in shape spec, or scene file (.toml)")
     add_server_options(p)
+    p.add_argument("--warp", action="store_true",
+                   help="modal warping for every body from the start (bent and twisted shapes keep their "
+                        "length; the panel's 'Modal warping' box switches it live)")
     add_precompute_options(p)
     return p
 
@@ -125,7 +128,7 @@ def serve(model, args, title: str) -> int:
     from ..viewer.server import Viewer
 
     dt = MODEL_DT if args.dt is None else args.dt
-    controller = ViewerController.from_model(model, dt=dt, name=title)
+    controller = ViewerController.from_model(model, dt=dt, name=title, warp=True if getattr(args, "warp", False) else None)
     viewer = Viewer(controller, host=args.host, port=args.port, fps=args.frame_rate, title=title)
     return _run_viewer(viewer, args)
 
@@ -150,7 +153,7 @@ def serve_scene(source: str, args) -> int:
                           f"set them per [[body]] in '{source}' (see docs/scenes.md)")
     spec = read_scene(source)                     # a bad file says what is wrong before anything else
     print(f"building scene {source} ({len(spec['body'])} bodies) ...", file=sys.stderr, flush=True)
-    controller = ViewerController.from_toml(source, dt=args.dt)
+    controller = ViewerController.from_toml(source, dt=args.dt, warp=True if getattr(args, "warp", False) else None)
     viewer = Viewer(controller, host=args.host, port=args.port, fps=args.frame_rate)
     return _run_viewer(viewer, args)
 

@@ -1,7 +1,8 @@
 """The collision stage: deformed render surfaces -> refit trees -> ground and body-pair contacts.
 
 Deformed shapes collide, not rest shapes: every query uses the world positions of the render
-vertices p_w = t + R (X + B z) of the state it is handed.
+vertices p_w = t + R (X + B z) of the state it is handed (t + R (X + R~(Th z) B z) for a body with
+modal warping: the warped surface, rigid.body).
 """
 from __future__ import annotations
 
@@ -32,7 +33,8 @@ class SurfaceGroup:
     """Bodies that share one render surface (the same model): ids (G,) of the bodies; rest (n, 3)
     render vertices relative to the centre of mass; basis_t (n_modes, 3 n) float32, the modal basis
     at the render vertices (transposed: a stack of modal coordinates times it is one product);
-    tree: the AABB topology; topology: the surface connectivity."""
+    tree: the AABB topology; topology: the surface connectivity; rot_t (n_modes, 3 n) float32, the
+    rotation rows at the render vertices, for a group of bodies with modal warping (None: linear)."""
 
     ids: np.ndarray
     rest: np.ndarray
@@ -40,6 +42,7 @@ class SurfaceGroup:
     tree: AABBTree
     topology: SurfaceTopology
     face_reach: float = np.inf    # the largest face extent at rest, with room for deformation [m]
+    rot_t: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -62,10 +65,11 @@ class CollisionModel:
 
 
 def collision_model(bodies: BodySet, grounds=(), body_pairs: bool = True) -> CollisionModel:
-    """Group the bodies by render surface; build each group's tree on its rest surface."""
+    """Group the bodies by render surface (and modal warping: warped and linear bodies of one model
+    are two groups); build each group's tree on its rest surface."""
     keys, members = [], []
     for i, b in enumerate(bodies.bodies):
-        key = (id(b.model), b.n_render, b.n_modes)
+        key = (id(b.model), b.n_render, b.n_modes, b.warp)
         if key in keys:
             members[keys.index(key)].append(i)
         else:
@@ -77,12 +81,15 @@ def collision_model(bodies: BodySet, grounds=(), body_pairs: bool = True) -> Col
     for g, ids in enumerate(members):
         b = bodies.bodies[ids[0]]
         lo, hi = face_boxes(b.render_rest, b.faces)
-        basis_t = None
+        basis_t = rot_t = None
         if b.n_modes:
             basis_t = np.ascontiguousarray(b.render_basis.reshape(b.n_render * 3, b.n_modes).T, np.float32)
+            if b.warp:
+                rot_t = np.ascontiguousarray(b.point_rot[:b.n_render].reshape(b.n_render * 3, b.n_modes).T,
+                                             np.float32)
         groups.append(SurfaceGroup(np.array(ids, np.int64), np.ascontiguousarray(b.render_rest), basis_t,
                                    build_tree(lo, hi, b.faces), surface_topology(b.faces, b.n_render),
-                                   2.0 * float(np.max(hi - lo))))
+                                   2.0 * float(np.max(hi - lo)), rot_t))
         group_of[ids] = g
         slot_of[ids] = np.arange(len(ids))
     return CollisionModel(tuple(groups), tuple(grounds), body_pairs, group_of, slot_of, sweep_bounds(bodies))
@@ -146,7 +153,14 @@ def geometry(bodies: BodySet, cm: CollisionModel, state: State, only: np.ndarray
         if grp.basis_t is not None:
             k = grp.basis_t.shape[0]
             modes = bodies.mode_offsets[ids][:, None] + np.arange(k)
-            disp = (z[modes].astype(np.float32) @ grp.basis_t).reshape(len(ids), n, 3)
+            zg = z[modes].astype(np.float32)
+            disp = (zg @ grp.basis_t).reshape(len(ids), n, 3)
+            if grp.rot_t is not None:                  # modal warping: R~(theta) u per vertex
+                from ..runtime.warp import warp_render
+
+                theta = (zg @ grp.rot_t).reshape(len(ids), n, 3)
+                disp = np.stack([warp_render(disp[g], theta[g], np.zeros((n, 3), np.float32))
+                                 for g in range(len(ids))])
             local = disp + grp.rest                                          # float64
         else:
             local = np.broadcast_to(grp.rest, (len(ids), n, 3))

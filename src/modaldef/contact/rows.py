@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..rigid.body import deformed_points
 from ..rigid.state import BodySet, State
 from ..rigid import quaternion as quat
 
@@ -106,9 +107,12 @@ class Linearization:
 
 
 def _points(bodies: BodySet, rows: Rows, side: int):
-    """[(body, rows of it (e,), rest points X (e, 3), basis B_p (e, 3, n_modes_b))] of one side of
-    `rows`, body frame: fixed for the rows, so computed once and kept with them."""
-    if side not in rows._sides:
+    """[(body, rows of it (e,), rest points X (e, 3), basis B_p (e, 3, n_modes_b), rotation rows
+    Th_p (e, 3, n_modes_b) or None)] of one side of `rows`, body frame: fixed for the rows (and
+    the bodies' warping), so computed once and kept with them.  Th_p is None for a body without
+    modal warping (its points are X + B_p z); see :func:`~modaldef.rigid.body.deformed_points`."""
+    key = (side, bodies.warped)
+    if key not in rows._sides:
         body_ids = rows.body_a if side == 0 else rows.body_b
         pts = rows.pts_a if side == 0 else rows.pts_b
         w = rows.w_a if side == 0 else rows.w_b
@@ -120,15 +124,20 @@ def _points(bodies: BodySet, rows: Rows, side: int):
             sel = np.nonzero(body_ids == b)[0]
             body = bodies.bodies[b]
             ws, ps = w[sel], pts[sel]
+            Th = None
             if not ws[:, 1:].any() and np.all(ws[:, 0] == 1.0):
                 # vertex points (ground contacts, the vertex side of a pair): no combination
                 X, Bp = body.point_rest[ps[:, 0]], body.point_basis[ps[:, 0]]
+                if body.warp:
+                    Th = body.point_rot[ps[:, 0]]
             else:
                 X = np.einsum("ej,ejk->ek", ws, body.point_rest[ps])
                 Bp = np.einsum("ej,ejkl->ekl", ws, body.point_basis[ps])
-            out.append((b, sel, X, Bp))
-        rows._sides[side] = out
-    return rows._sides[side]
+                if body.warp:
+                    Th = np.einsum("ej,ejkl->ekl", ws, body.point_rot[ps])
+            out.append((b, sel, X, Bp, Th))
+        rows._sides[key] = out
+    return rows._sides[key]
 
 
 def linearize(bodies: BodySet, state: State, rows: Rows, R: np.ndarray | None = None) -> Linearization:
@@ -137,9 +146,9 @@ def linearize(bodies: BodySet, state: State, rows: Rows, R: np.ndarray | None = 
     entries = {}
     for side in (0, 1):
         sign = 1.0 if side == 0 else -1.0
-        for b, sel, X, Bp in _points(bodies, rows, side):
+        for b, sel, X, Bp, Th in _points(bodies, rows, side):
             z = state.modal[0, bodies.modes_of(b)]
-            pl = X + Bp @ z
+            pl, Bp = deformed_points(X, Bp, Th, z)           # warped: the Jacobian at z in place of B_p
             d = sign * rows.direction[sel]
             r = pl @ R[b].T
             Jt, Jr = d, _cross(r, d)
@@ -331,18 +340,19 @@ def row_velocities(bodies: BodySet, state: State, rows: Rows, R: np.ndarray | No
 
 def _world(bodies, state, R, rows, side):
     out = np.array(rows.world_b, float, copy=True)
-    for b, sel, X, Bp in _points(bodies, rows, side):
-        pl = X + Bp @ state.modal[0, bodies.modes_of(b)]
+    for b, sel, X, Bp, Th in _points(bodies, rows, side):
+        pl = deformed_points(X, Bp, Th, state.modal[0, bodies.modes_of(b)])[0]
         out[sel] = pl @ R[b].T + state.position[b]
     return out
 
 
 def _world_vel(bodies, state, R, omega, rows, side):
     out = np.zeros((len(rows), 3))
-    for b, sel, X, Bp in _points(bodies, rows, side):
+    for b, sel, X, Bp, Th in _points(bodies, rows, side):
         s = bodies.modes_of(b)
-        r = (X + Bp @ state.modal[0, s]) @ R[b].T
-        out[sel] = state.velocity[b] + _cross(omega[b], r) + (Bp @ state.modal[1, s]) @ R[b].T
+        pl, J = deformed_points(X, Bp, Th, state.modal[0, s])
+        r = pl @ R[b].T
+        out[sel] = state.velocity[b] + _cross(omega[b], r) + (J @ state.modal[1, s]) @ R[b].T
     return out
 
 

@@ -12,6 +12,12 @@ centre of mass, B (3, n_modes) the basis rows at that point) and its world posit
   placement.  Its inverse mass and inverse inertia are zero, so every constraint, contact and
   joint acts on its modes only, through the same rows and the same step as a free body's; uniform
   gravity deforms it (its modes are not M-orthogonal to translation, `gravity_basis`).
+
+Modal warping (runtime/warp.py; ``warp=True``, :meth:`Body.with_warp`): the body-frame point is
+p_l = X + R~(Th z) B z instead, with Th (3, n_modes) the rotation rows of the modes at the point
+(``point_rot``, beside ``point_basis``); its modal Jacobian d p_l / d z is then Rt B + D Th at the
+current z (warp.warp_jacobians) in place of B (:func:`deformed_points`).  Everything that places a
+point (rows, collision surfaces, scene outputs) goes through that one function.
 """
 from __future__ import annotations
 
@@ -21,6 +27,19 @@ import numpy as np
 
 from ..errors import OptionError
 from ..model import ModalModel
+
+
+def deformed_points(X: np.ndarray, B: np.ndarray, Th: np.ndarray | None, z: np.ndarray):
+    """(p (e, 3), J (e, 3, n_modes)): body-frame deformed points and their modal Jacobian
+    d p / d z, for rest points X (e, 3), basis B (e, 3, n_modes), rotation rows Th (e, 3, n_modes)
+    (None: the linear map, p = X + B z and J = B itself) and modal coordinates z (n_modes,).
+    Warped: p = X + R~(Th z) B z and J = Rt B + D Th at z (exact at z; a linearization about it)."""
+    if Th is None:
+        return X + B @ z, B
+    from ..runtime.warp import warp_jacobians
+
+    x, Rt, D = warp_jacobians(B @ z, Th @ z)
+    return X + x, Rt @ B + D @ Th
 
 
 @dataclass(frozen=True)
@@ -58,7 +77,10 @@ class Body:
     frame (see the module docstring); gravity_basis (n_modes, 3): the body-frame modal force of a
     unit uniform acceleration along each axis (W^T M t_c; zeros for a free body, whose elastic
     modes are M-orthogonal to translation); movable (n_render,) bool: render vertices that move
-    with the modes (False at fixed nodes of an anchored body: they never collide).
+    with the modes (False at fixed nodes of an anchored body: they never collide); warp: modal
+    warping (see the module docstring), point_rot (n_points, 3, n_modes) the points' rotation
+    rows when warping (None otherwise), extra_rot those of the points after the render vertices
+    (kept either way, so that warping can be switched on later: :meth:`with_warp`).
     """
 
     name: str
@@ -82,6 +104,9 @@ class Body:
     anchored: bool = False
     gravity_basis: np.ndarray | None = None
     movable: np.ndarray | None = None
+    warp: bool = False
+    point_rot: np.ndarray | None = None       # (n_points, 3, n_modes) rotation rows (warp only)
+    extra_rot: np.ndarray | None = None       # (n_points - n_render, 3, n_modes) those of the extra points
     _point_keys: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -104,19 +129,80 @@ class Body:
 
     def local_points(self, z: np.ndarray, points: slice | np.ndarray = slice(None)) -> np.ndarray:
         """Deformed body-frame positions (n, 3) of `points` for modal coordinates z (n_modes,)."""
+        if self.warp:
+            return deformed_points(self.point_rest[points], self.point_basis[points], self.point_rot[points], z)[0]
         return self.point_rest[points] + self.point_basis[points] @ z
 
-    def add_points(self, key, rest: np.ndarray, basis: np.ndarray) -> np.ndarray:
+    def rot_rows(self, pts) -> np.ndarray | None:
+        """The rotation rows (..., 3, n_modes) of points `pts` (indices) when warping, else None."""
+        return None if not self.warp else self.point_rot[pts]
+
+    def node_masses(self) -> np.ndarray:
+        """(n_nodes,) row sums of the mass matrix (each node's share of a uniform acceleration), once."""
+        if "node_mass" not in self.meta:
+            e_x = np.tile([1.0, 0.0, 0.0], self.model.n_nodes)
+            self.meta["node_mass"] = np.asarray(self.model.mass_matrix() @ e_x)[0::3]
+        return self.meta["node_mass"]
+
+    def node_motion(self, z: np.ndarray, zd: np.ndarray | None = None):
+        """Body-frame node displacements (n_nodes, 3) at z (warped when the body warps), and with
+        zd the node velocities (n_nodes, 3) (the warp's tangent map on zd): (u, v or None)."""
+        k = self.n_modes
+        W = np.asarray(self.model.modes)[:, :k]
+        u = (W @ z).reshape(-1, 3)
+        v = None if zd is None else (W @ zd).reshape(-1, 3)
+        if self.warp:
+            from ..runtime.warp import warp, warp_tangent
+
+            Th = np.asarray(self.model.mode_rotations)[:, :k]
+            th = (Th @ z).reshape(-1, 3)
+            if v is not None:
+                v = warp_tangent(u, th, v, (Th @ zd).reshape(-1, 3))
+            u = warp(u, th)
+        return u, v
+
+    def warped_gravity(self, z: np.ndarray, acceleration: np.ndarray) -> np.ndarray:
+        """(n_modes,) modal force of a uniform body-frame acceleration (3,) on the nodes' masses,
+        pulled back through the warp at z: W^T f_u + Th^T f_theta (runtime.warp.warp_pullback)."""
+        from ..runtime.warp import warp_pullback
+
+        k = self.n_modes
+        W = np.asarray(self.model.modes)[:, :k]
+        Th = np.asarray(self.model.mode_rotations)[:, :k]
+        f = self.node_masses()[:, None] * np.asarray(acceleration, float)[None, :]
+        f_u, f_th = warp_pullback((W @ z).reshape(-1, 3), (Th @ z).reshape(-1, 3), f)
+        return W.T @ f_u.reshape(-1) + Th.T @ f_th.reshape(-1)
+
+    def with_warp(self, on: bool) -> "Body":
+        """This body with modal warping on or off (the same points, indices and model)."""
+        import dataclasses
+
+        on = bool(on)
+        if on == self.warp:
+            return self
+        rot = None
+        if on:
+            k = self.n_modes
+            render = np.asarray(self.model.render_rotation_basis(np.float64))[:, :k].reshape(self.n_render, 3, k)
+            rot = np.ascontiguousarray(np.concatenate([render, self.extra_rot]))
+        return dataclasses.replace(self, warp=on, point_rot=rot)
+
+    def add_points(self, key, rest: np.ndarray, basis: np.ndarray, rot: np.ndarray | None = None) -> np.ndarray:
         """Indices (k,) of material points with body-frame rest positions `rest` (k, 3) (relative
-        to the centre of mass) and modal basis `basis` (k, 3, n_modes), appended after the existing
+        to the centre of mass), modal basis `basis` (k, 3, n_modes) and rotation rows `rot`
+        (k, 3, n_modes; None: zeros, points that do not warp), appended after the existing
         points the first time `key` is seen (the same key gives the same indices).  The arrays
         grow, existing indices stay valid; render vertices stay first."""
         got = self._point_keys.get(key)
         if got is None:
             n0 = self.n_points
+            rot = np.zeros_like(basis) if rot is None else np.asarray(rot, float).reshape(basis.shape)
             # the one mutation of a Body: constraints attach to points chosen at run time
             object.__setattr__(self, "point_rest", np.ascontiguousarray(np.concatenate([self.point_rest, rest])))
             object.__setattr__(self, "point_basis", np.ascontiguousarray(np.concatenate([self.point_basis, basis])))
+            object.__setattr__(self, "extra_rot", np.ascontiguousarray(np.concatenate([self.extra_rot, rot])))
+            if self.warp:
+                object.__setattr__(self, "point_rot", np.ascontiguousarray(np.concatenate([self.point_rot, rot])))
             got = np.arange(n0, n0 + len(rest), dtype=np.int64)
             got.setflags(write=False)
             self._point_keys[key] = got
@@ -124,14 +210,15 @@ class Body:
 
 
 def make_body(model: ModalModel, *, name: str = "", damping=None, friction: float = 0.5,
-              extra_points: np.ndarray | None = None, inertial_loads: bool = False) -> Body:
+              extra_points: np.ndarray | None = None, inertial_loads: bool = False, warp: bool = False) -> Body:
     """A :class:`Body` from a modal model: free when the model has no fixed nodes, anchored when
     it has some.
 
     damping: Rayleigh (alpha_K, alpha_M), default the model's; extra_points (n_extra, 3) body-frame
     points (relative to the centre of mass) that constraints attach to, embedded in the model's
     tets (extrapolated just outside them); inertial_loads: precompute the centrifugal and Coriolis
-    projections (free bodies only: an anchored frame does not turn).
+    projections (free bodies only: an anchored frame does not turn); warp: modal warping (see the
+    module docstring).
     """
     from ..runtime.oscillators import rayleigh_gamma
 
@@ -150,6 +237,7 @@ def make_body(model: ModalModel, *, name: str = "", damping=None, friction: floa
     k = model.n_modes
     rest = np.asarray(model.render_vertices, float) - com
     basis = np.asarray(model.render_basis(np.float64)).reshape(len(rest), 3, k)
+    extra_rot = np.zeros((0, 3, k))
     if extra_points is not None and len(extra_points):
         from ..mesh.embedding import locate_points
 
@@ -157,6 +245,8 @@ def make_body(model: ModalModel, *, name: str = "", damping=None, friction: floa
         tet, bary = locate_points(model.rest_positions, model.tets, extra + com)
         W = np.asarray(model.modes).reshape(model.n_nodes, 3, k)
         eb = np.einsum("pa,paik->pik", bary, W[model.tets[tet]])
+        Th = np.asarray(model.mode_rotations).reshape(model.n_nodes, 3, k)
+        extra_rot = np.einsum("pa,paik->pik", bary, Th[model.tets[tet]])
         rest = np.concatenate([rest, extra])
         basis = np.concatenate([basis, eb])
     inertial = _inertial_loads(model, com) if inertial_loads and k and not anchored else None
@@ -169,13 +259,14 @@ def make_body(model: ModalModel, *, name: str = "", damping=None, friction: floa
     else:
         gb = np.zeros((k, 3))
         movable = np.ones(model.n_render_vertices, bool)
-    return Body(name=name, model=model, mass=float(model.mass), inertia=inertia,
+    body = Body(name=name, model=model, mass=float(model.mass), inertia=inertia,
                 inertia_inv=np.linalg.inv(inertia), principal_axes=axes, principal_moments=moments,
                 com=com, point_rest=np.ascontiguousarray(rest), point_basis=np.ascontiguousarray(basis),
                 n_render=model.n_render_vertices, faces=np.asarray(model.render_faces, np.int64),
                 eigenvalues=lam, gamma=np.asarray(gamma, float), size=float(np.linalg.norm(hi - lo)),
                 friction=float(friction), inertial=inertial, anchored=anchored, gravity_basis=gb,
-                movable=movable)
+                movable=movable, extra_rot=np.ascontiguousarray(extra_rot))
+    return body.with_warp(warp)
 
 
 def _inertial_loads(model: ModalModel, com: np.ndarray) -> InertialLoads:

@@ -49,6 +49,7 @@ class BodySet:
     anchored: np.ndarray = None   # (n_bodies,) bool
     any_anchored: bool = False
     active: np.ndarray | None = None   # (n_modes_total,) bool: modes that move (None: all)
+    warped: tuple = ()                 # the ids of the bodies with modal warping on (rigid.body)
 
     def pin_frames(self, new: State, old: State) -> State:
         """`new` with the anchored bodies' frames put back exactly where `old` has them (their
@@ -122,4 +123,5 @@ def make_body_set(bodies, active=None) -> BodySet:
                    gamma=cat([b.gamma for b in bodies]),
                    inv_mass=np.where(anchored, 0.0, 1.0 / mass), anchored=anchored,
                    any_anchored=bool(anchored.any()),
-                   active=None if active is None or np.all(active) else np.asarray(active, bool))
+                   active=None if active is None or np.all(active) else np.asarray(active, bool),
+                   warped=tuple(i for i, b in enumerate(bodies) if b.warp))

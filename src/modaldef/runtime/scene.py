@@ -19,7 +19,7 @@ from ..contact.rows import Rows
 from ..errors import OptionError
 from ..rigid import quaternion as quat
 from ..contact.rows import apply_impulse, linearize, responses, row_velocities
-from ..rigid.body import make_body
+from ..rigid.body import deformed_points, make_body
 from ..rigid.motion import Transitions, advance, kinetic_energy, modal_energy
 from ..rigid.state import make_body_set
 from .constraints import Constraint
@@ -81,6 +81,19 @@ class Scene:
     that concerns one body takes its index first.  Points are :class:`~modaldef.runtime.Points`
     (nodes, render vertices, surface points, embedded points; plain integers mean node ids), or a
     world point turned into the nearest surface point by :meth:`surface_point`.
+
+    A body with ``warp = true`` (or :meth:`set_warp`) deforms by modal warping (runtime/warp.py,
+    as ``Simulation(model, dt, warp=True)``): its positions, velocities, surface (drawn and
+    colliding) and points are X + R~(Th z) W z in its frame, and every force, contact, joint and
+    constraint acts on its modes through the warp's Jacobian at the current state, J = Rt W_p +
+    D Th_p (the pull-back J^T f; for a free body the elastic part in the body frame).  The rows
+    are linearized at the start of each (sub)step: contact is posed on that linearization and
+    position constraints (pin, drag) are met in the warped shape by the step's Newton / chord
+    corrections on the warped row values (a dragged tip of a warped anchored cantilever ends its
+    steps within 1e-12 of its target in tests/runtime/test_scene_warp.py).  Uniform gravity on an
+    anchored warped body is pulled back at the current shape every step; a free body's frame takes
+    gravity as before (its elastic modes do not).  Acceleration constraints use J z'' and leave
+    out the J' z' term of the warp's curvature.  Off by default: the linear map, exactly as before.
     """
 
     def __init__(self, spec: dict):
@@ -121,7 +134,7 @@ class Scene:
                 m = _without_modes(m)
             bodies.append(make_body(m, name=b["name"], damping=b["damping"], friction=b["friction"],
                                     extra_points=np.array(extra[i]) if extra[i] else None,
-                                    inertial_loads=spec["inertial_loads"]))
+                                    inertial_loads=spec["inertial_loads"], warp=b.get("warp", False)))
         self.bodies = make_body_set(bodies)
         grounds = [Ground(np.array(g["point"]), np.array(g["normal"]) / np.linalg.norm(g["normal"]),
                           g["friction"]) for g in spec["ground"]]
@@ -306,6 +319,34 @@ class Scene:
         self._geom = geometry(self.bodies, self.collision, self.state)
         self._raw = detect(self.bodies, self.collision, self._geom, self.world.margin)
 
+    def warp(self, body: int = 0) -> bool:
+        """Whether body `body` deforms by modal warping (its ``warp`` key; :meth:`set_warp`)."""
+        return bool(self.bodies.bodies[self._body(body)].warp)
+
+    def set_warp(self, body: int | None, on) -> None:
+        """Switch modal warping of body `body` (None: every body) on or off from now on (as
+        Simulation's settable ``warp``): the state (z, z') is kept, so the drawn shape changes at
+        once from the linear to the warped map of the same modal coordinates or back."""
+        import dataclasses
+
+        if not isinstance(on, (bool, np.bool_)):
+            raise OptionError(f"warp must be True or False, got {on!r}")
+        ids = range(self.n_bodies) if body is None else [self._body(body)]
+        bodies = list(self.bodies.bodies)
+        for b in ids:
+            bodies[b] = bodies[b].with_warp(bool(on))
+        if all(new is old for new, old in zip(bodies, self.bodies.bodies)):
+            return
+        self.bodies = make_body_set(bodies, self.bodies.active)
+        grounds = self.collision.grounds
+        self.collision = collision_model(self.bodies, grounds, self.collision.body_pairs)
+        self.world = dataclasses.replace(self.world, bodies=self.bodies, collision=self.collision)
+        self._geom = geometry(self.bodies, self.collision, self.state)
+        self._raw = detect(self.bodies, self.collision, self._geom, self.world.margin)
+        for c in self._constraints:            # position constraints go on from the new shape
+            if c.kind == "position":
+                c._start = self._world_points(c._set)
+
     def set_gravity(self, acceleration=(0.0, 0.0, -9.81)) -> None:
         """Uniform gravity (3,) [m/s^2] from the next step on (None removes it).  It moves a free
         body's frame (its elastic modes are M-orthogonal to it) and deforms an anchored body."""
@@ -472,33 +513,36 @@ class Scene:
                 # nodes and embedded points become points of the body's own table
                 rest = p.rest_positions(model) - body_.com
                 basis = p.modal_rows(model).reshape(k, 3, body_.n_modes)
-                ids = body_.add_points(p.key, rest, basis)
+                rot = np.asarray(p.matrix(model) @ model.mode_rotations).reshape(k, 3, body_.n_modes)
+                ids = body_.add_points(p.key, rest, basis, rot)
                 pts, w = np.repeat(ids[:, None], 3, axis=1), np.tile([1.0, 0.0, 0.0], (k, 1))
             got = self._point_sets[key] = PointSet(b, p, pts, w)
         return got
 
-    def _local(self, ps: PointSet):
-        """(X (k, 3) rest, B (k, 3, n_modes_b) basis) of a point set, body frame."""
+    def _local(self, ps: PointSet, z: np.ndarray):
+        """(p (k, 3) deformed points, J (k, 3, n_modes_b) their modal Jacobian) of a point set at
+        modal coordinates z, body frame: X + B z and B, or warped (rigid.body.deformed_points)."""
         body = self.bodies.bodies[ps.body]
         X = np.einsum("kj,kjc->kc", ps.w, body.point_rest[ps.pts])
         B = np.einsum("kj,kjcm->kcm", ps.w, body.point_basis[ps.pts])
-        return X, B
+        Th = None if not body.warp else np.einsum("kj,kjcm->kcm", ps.w, body.point_rot[ps.pts])
+        return deformed_points(X, B, Th, z)
 
     def _world_points(self, ps: PointSet, state=None) -> np.ndarray:
         st = self.state if state is None else state
         b = ps.body
-        X, B = self._local(ps)
+        pl, _ = self._local(ps, st.modal[0, self.bodies.modes_of(b)])
         R = quat.to_matrix(st.orientation[b])
-        return (X + B @ st.modal[0, self.bodies.modes_of(b)]) @ R.T + st.position[b]
+        return pl @ R.T + st.position[b]
 
     def _world_point_velocities(self, ps: PointSet, state=None) -> np.ndarray:
         st = self.state if state is None else state
         b = ps.body
-        X, B = self._local(ps)
         s = self.bodies.modes_of(b)
+        pl, B = self._local(ps, st.modal[0, s])
         R = quat.to_matrix(st.orientation[b])
         w = self.bodies.angular_velocity(st, quat.to_matrix(st.orientation))[b]
-        r = (X + B @ st.modal[0, s]) @ R.T
+        r = pl @ R.T
         return st.velocity[b] + np.cross(w, r) + (B @ st.modal[1, s]) @ R.T
 
     def point_positions(self, body: int, points) -> np.ndarray:
@@ -519,9 +563,9 @@ class Scene:
         tau = np.zeros(3) if torque is None else np.asarray(torque, float).copy()
         g = np.zeros(body.n_modes)
         if ps is not None:
-            X, B = self._local(ps)
+            pl, B = self._local(ps, st.modal[0, self.bodies.modes_of(b)])     # warped: B is J, g = J^T f
             R = quat.to_matrix(st.orientation[b])
-            r = (X + B @ st.modal[0, self.bodies.modes_of(b)]) @ R.T
+            r = pl @ R.T
             tau += np.cross(r, vectors).sum(axis=0)
             g = np.einsum("kcm,kc->m", B, vectors @ R)
         if body.anchored:
@@ -705,13 +749,13 @@ class Scene:
         body = self.bodies.bodies[b]
         F, tau, g = external_forces(self.world, state, loads)
         s = self.bodies.modes_of(b)
-        X, B = self._local(ps)
         R = quat.to_matrix(state.orientation[b])
         z, zd = state.modal[0, s], state.modal[1, s]
+        pl, B = self._local(ps, z)                  # warped: J z'' (the J' z' term left out)
         zdd = g[s] - body.gamma * zd - body.eigenvalues * z
         if self.bodies.active is not None:
             zdd = zdd * self.bodies.active[s]
-        r = (X + B @ z) @ R.T
+        r = pl @ R.T
         vl = (B @ zd) @ R.T
         al = (B @ zdd) @ R.T
         if body.anchored:
@@ -810,36 +854,37 @@ class Scene:
         """(n_bodies, 3) world angular momenta about the centres of mass [kg m^2/s]."""
         return self.state.angular_momentum.copy()
 
-    def _nodes(self, b: int):
+    def _nodes(self, b: int, velocities: bool = False):
+        """(X (n_nodes, 3) rest relative to the centre of mass, u (n_nodes, 3) body-frame
+        displacements, v body-frame deformation velocities or None) of body b (warped if it warps)."""
         body = self.bodies.bodies[b]
-        m = body.model
-        k = body.n_modes
-        W = np.asarray(m.modes)[:, :k]
-        return np.asarray(m.rest_positions, float) - body.com, W, self.bodies.modes_of(b)
+        s = self.bodies.modes_of(b)
+        u, v = body.node_motion(self.state.modal[0, s], self.state.modal[1, s] if velocities else None)
+        return np.asarray(body.model.rest_positions, float) - body.com, u, v
 
     def positions(self, body: int = 0) -> np.ndarray:
         """(n_nodes, 3) world positions of body `body`'s tet-mesh nodes [m]."""
         b = self._body(body)
-        X, W, s = self._nodes(b)
+        X, u, _ = self._nodes(b)
         R = quat.to_matrix(self.state.orientation[b])
-        return (X + (W @ self.state.modal[0, s]).reshape(-1, 3)) @ R.T + self.state.position[b]
+        return (X + u) @ R.T + self.state.position[b]
 
     def velocities(self, body: int = 0) -> np.ndarray:
         """(n_nodes, 3) world velocities of body `body`'s nodes [m/s]."""
         b = self._body(body)
-        X, W, s = self._nodes(b)
+        X, u, v = self._nodes(b, velocities=True)
         R = quat.to_matrix(self.state.orientation[b])
         w = self.body_angular_velocities[b]
-        r = (X + (W @ self.state.modal[0, s]).reshape(-1, 3)) @ R.T
-        return self.state.velocity[b] + np.cross(w, r) + (W @ self.state.modal[1, s]).reshape(-1, 3) @ R.T
+        r = (X + u) @ R.T
+        return self.state.velocity[b] + np.cross(w, r) + v @ R.T
 
     def displacements(self, body: int = 0) -> np.ndarray:
         """(n_nodes, 3) elastic node displacements W z of body `body` in world axes [m] (the
-        deformation; a free body's rigid motion is its frame's)."""
+        deformation, warped if the body warps; a free body's rigid motion is its frame's)."""
         b = self._body(body)
-        _, W, s = self._nodes(b)
+        _, u, _ = self._nodes(b)
         R = quat.to_matrix(self.state.orientation[b])
-        return (W @ self.state.modal[0, s]).reshape(-1, 3) @ R.T
+        return u @ R.T
 
     def surface_positions(self, body: int = 0) -> np.ndarray:
         """(n_render_b, 3) world positions of body `body`'s deformed render surface [m] (a copy)."""
@@ -876,7 +921,10 @@ class Scene:
             body = self.bodies.bodies[b]
             if body.n_modes:
                 R = quat.to_matrix(self.state.orientation[b])
-                pe[b] -= float((body.gravity_basis @ (R.T @ g)) @ self.state.modal[0, self.bodies.modes_of(b)])
+                if body.warp:             # -sum m_i g . d_i with the warped displacements
+                    pe[b] -= float(body.node_masses() @ (self._nodes(b)[1] @ (R.T @ g)))
+                else:
+                    pe[b] -= float((body.gravity_basis @ (R.T @ g)) @ self.state.modal[0, self.bodies.modes_of(b)])
         return {"kinetic": kinetic_energy(self.bodies, self.state), "elastic": modal_energy(self.bodies, self.state),
                 "potential": pe}
 

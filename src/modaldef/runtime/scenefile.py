@@ -31,6 +31,7 @@ BODY = {
     "embed": False, "lattice": None, "max_tets": None, "tet_size": None,
     "position": [0.0, 0.0, 0.0], "orientation": [1.0, 0.0, 0.0, 0.0], "velocity": [0.0, 0.0, 0.0],
     "angular_velocity": [0.0, 0.0, 0.0], "friction": 0.5, "color": None, "fix_box": None, "material": None,
+    "warp": False,
 }
 JOINT = {"bodies": None, "point": None}
 PIN = {"body": None, "point": None, "release": None}
@@ -233,6 +234,8 @@ def check_scene(raw: dict, base_dir=".", where=None) -> dict:
                 raise OptionError(f"{Wb('damping')} must be >= 0, got {bb['damping']}")
         if not isinstance(bb["embed"], bool):
             raise OptionError(f"{Wb('embed')} must be true or false")
+        if not isinstance(bb["warp"], bool):
+            raise OptionError(f"{Wb('warp')} must be true or false (modal warping of this body), got {bb['warp']!r}")
         for k in ("lattice", "max_tets"):
             if bb[k] is not None:
                 bb[k] = int(_num(bb[k], Wb(k), 1, integer=True))

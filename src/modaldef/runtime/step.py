@@ -36,6 +36,7 @@ from ..contact.lcp import get_solver
 from ..contact.penalty import penalty_stage
 from ..contact.rows import Rows, _points, contact_rows, row_values
 from ..rigid import quaternion as quat
+from ..rigid.body import deformed_points
 from ..rigid.motion import Transitions, advance
 from ..rigid.state import BodySet, State
 from .targets import impulse_room
@@ -82,7 +83,8 @@ class StepInfo:
 def external_forces(world: World, state: State, extra=None):
     """Held (F (n_bodies, 3), tau (n_bodies, 3), g (n_modes,)): gravity (for a free body the rigid
     part only: its elastic modes are mass-orthogonal to translation, so uniform gravity does not
-    deform it; for an anchored body the modal part only) plus `extra` user loads."""
+    deform it; for an anchored body the modal part only, pulled back through the warp at the
+    current shape when the body warps) plus `extra` user loads."""
     bodies = world.bodies
     B = bodies.n_bodies
     F = bodies.mass[:, None] * world.gravity[None, :]
@@ -95,7 +97,10 @@ def external_forces(world: World, state: State, extra=None):
             body = bodies.bodies[b]
             if body.n_modes:
                 R = quat.to_matrix(state.orientation[b])
-                g[bodies.modes_of(b)] = body.gravity_basis @ (R.T @ world.gravity)
+                if body.warp:          # pulled back through the warp at the current shape
+                    g[bodies.modes_of(b)] = body.warped_gravity(state.modal[0, bodies.modes_of(b)], R.T @ world.gravity)
+                else:
+                    g[bodies.modes_of(b)] = body.gravity_basis @ (R.T @ world.gravity)
     if extra is not None:
         F, tau, g = F + extra[0], tau + extra[1], g + extra[2]
     return F, tau, g
@@ -304,7 +309,11 @@ def modal_targets_step(world: World, state: State, loads, targets):
     put every point on its target at the end of the step: with J (n_rows, n_modes) the rows' modal
     Jacobian (fixed: anchored frames do not turn) and G the modal position gain of the exact
     transition, J G J^T f = target - (where the points go without f), in the least-squares,
-    minimum-norm sense (rows at fixed nodes, or redundant ones, take no force).  Returns (state,
+    minimum-norm sense (rows at fixed nodes, or redundant ones, take no force).  A body with modal
+    warping has rows that are not linear in z: J is taken at the start of the step and the targets
+    are met by chord iterations on the warped row values (to 1e-13 of the targets' size, at most six
+    solves with the one factor; a target that moves far in one step may be left short by what
+    they cannot close).  Returns (state,
     None, None, StepInfo), or None when a row's force would exceed its bound (max_force): the
     general step (bounded force stage) takes over then."""
     from .constraints import DEFAULT_RCOND, factor_constraints
@@ -318,28 +327,47 @@ def modal_targets_step(world: World, state: State, loads, targets):
     # (anchored frames stay put): kept with the transitions, by the targets' key
     cache = world.transitions.__dict__.setdefault("_modal_targets", {})
     key = (getattr(targets, "key", None), h)
-    got = cache.get(key) if key[0] is not None else None
+    sides = _points(bodies, rows, 0)
+    warped = any(Th is not None for *_, Th in sides)
+    got = cache.get(key) if key[0] is not None and not warped else None
     if got is None:
         J = np.zeros((len(rows), modal.shape[1]))
         rest = np.zeros(len(rows))                                          # d . p(z = 0)
-        for b, sel, X, Bp in _points(bodies, rows, 0):
+        for b, sel, X, Bp, Th in sides:
             R = quat.to_matrix(state.orientation[b])
             d_local = rows.direction[sel] @ R                               # R^T d per row
+            if Th is not None:
+                # modal warping: the rows linearized at the start, p(z) ~ p(z0) + J (z - z0)
+                z0 = modal[0, bodies.modes_of(b)]
+                pl, Bp = deformed_points(X, Bp, Th, z0)
+                X = pl - Bp @ z0
             J[sel, bodies.modes_of(b)] = np.einsum("ri,rik->rk", d_local, Bp)
             rest[sel] = np.einsum("ri,ri->r", d_local, X) + rows.direction[sel] @ state.position[b]
         got = (rest, factor_constraints(J, np.zeros(len(rows), np.int64), J, tr, DEFAULT_RCOND))
-        if key[0] is not None:
+        if key[0] is not None and not warped:
             cache[key] = got
             if len(cache) > 8:
                 cache.pop(next(iter(cache)))
     rest, fac = got
-    goal = np.einsum("ri,ri->r", rows.direction, rows.world_b) - rest          # d . target - d . p(0)
-    rhs = fac.weights * goal - fac.predict @ np.concatenate([modal[0], modal[1], g])
-    y = fac.left @ rhs
+    want = np.einsum("ri,ri->r", rows.direction, rows.world_b)
+    goal = want - rest                                                      # d . target - d . p(0)
+    free = fac.predict @ np.concatenate([modal[0], modal[1], g])
+    for _ in range(6 if warped else 1):
+        y = fac.left @ (fac.weights * goal - free)
+        new_modal = tr.col_z * modal[0] + tr.col_v * modal[1] + tr.hold * (g + fac.modal @ y)
+        if not warped:
+            break
+        # warped: the chord method on the linearized rows (the same factor), until the warped
+        # points meet their targets (a few iterations: the Jacobian changes little over a step)
+        end = State(state.time + h, state.position, state.orientation, state.velocity, state.angular_momentum,
+                    new_modal)
+        miss = row_values(bodies, end, rows) - want
+        if np.max(np.abs(miss)) <= 1e-13 * max(1.0, float(np.max(np.abs(want)))):
+            break
+        goal = goal - miss
     f = fac.right @ y                                                       # (n_rows,) [N]
     if np.any(f < rows.lower) or np.any(f > rows.upper):
         return None
-    new_modal = tr.col_z * modal[0] + tr.col_v * modal[1] + tr.hold * (g + fac.modal @ y)
     new = State(state.time + h, state.position.copy(), state.orientation.copy(), state.velocity.copy(),
                 state.angular_momentum.copy(), new_modal)
     info = StepInfo(n_substeps=1, constraint_impulses=h * f)

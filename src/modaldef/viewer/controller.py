@@ -166,7 +166,7 @@ class ViewerController:
     """
 
     def __init__(self, build, source: str = "scene", max_lag: float = 0.05, gravity_on: bool = True,
-                 drag_mode: str | None = None, duration: float | None = None):
+                 drag_mode: str | None = None, duration: float | None = None, warp: bool | None = None):
         if not callable(build):
             raise TypeError("build must be a callable returning a Scene")
         self._build = build
@@ -188,6 +188,9 @@ class ViewerController:
         self.damping_scale = 1.0
         self.n_active_modes: int | None = None    # None: every mode of every body
         self._damping: tuple | None = None        # set_damping(): every body's Rayleigh pair (None: its own)
+        if warp is not None and not isinstance(warp, bool):
+            raise OptionError(f"warp must be True, False or None, got {warp!r}")
+        self.warp: bool | None = warp             # set_warp(): every body warped or not (None: its own key)
         self.click_tool = "poke"
         self.show_surface = True
         self.show_tets = False
@@ -289,7 +292,10 @@ class ViewerController:
         self._changed()
 
     def _apply_params(self, scene) -> None:
-        """Push the material parameters (stiffness and damping scales, active modes) into `scene`."""
+        """Push the material parameters (stiffness and damping scales, active modes, modal
+        warping) into `scene`."""
+        if self.warp is not None and any(scene.warp(b) != self.warp for b in range(scene.n_bodies)):
+            scene.set_warp(None, self.warp)
         for b in range(scene.n_bodies):
             if not self.n_modes[b]:
                 continue
@@ -510,7 +516,15 @@ class ViewerController:
         X = g.point.bary @ body.point_rest[ids]
         Bp = np.einsum("j,jkl->kl", g.point.bary, body.point_basis[ids])      # (3, n_modes_b)
         R = quat.to_matrix(s.state.orientation[b])
-        pred = R @ (X + Bp @ free) + s.state.position[b]
+        if body.warp:              # the warped point at the free end, its Jacobian there in place of B_p
+            from ..rigid.body import deformed_points
+
+            Th = np.einsum("j,jkl->kl", g.point.bary, body.point_rot[ids])
+            p_, J = deformed_points(X[None], Bp[None], Th[None], free)
+            pred = R @ p_[0] + s.state.position[b]
+            Bp = J[0]
+        else:
+            pred = R @ (X + Bp @ free) + s.state.position[b]
         Bw = R @ Bp
         C = (Bw * tr.hold[0, ms]) @ Bw.T
         return np.linalg.solve(np.eye(3) + k * C, k * (g.applied - pred))
@@ -882,6 +896,22 @@ class ViewerController:
             self._apply_params(self.scene)
             self._changed()
 
+    @property
+    def warping(self) -> bool:
+        """Whether every body deforms by modal warping now (the panel's checkbox)."""
+        return all(self.scene.warp(b) for b in range(self.n_bodies))
+
+    def set_warp(self, on: bool) -> None:
+        """Switch modal warping of every body on or off (runtime/warp.py: bent and twisted shapes
+        keep their lengths); the modal state is kept, so the drawn shape changes at once.  Kept
+        over resets."""
+        if not isinstance(on, (bool, np.bool_)):
+            raise OptionError(f"warp must be true or false, got {on!r}")
+        with self.lock:
+            self.warp = bool(on)
+            self._apply_params(self.scene)
+            self._changed()
+
     # ---- display and mode explorer -----------------------------------------------------
     def set_display(self, *, surface: bool | None = None, tets: bool | None = None,
                     color_by_displacement: bool | None = None) -> None:
@@ -940,7 +970,12 @@ class ViewerController:
         a = self.explore_amplitude * self.body_sizes[b] / peak
         w = a * math.sin(2.0 * math.pi * self.mode_frequency_hz() * self._explore_t)
         R = quat.to_matrix(s.state.orientation[b])
-        return ((body.render_rest + w * shape) @ R.T + s.state.position[b]).astype(np.float32)
+        u = w * shape
+        if body.warp:                     # the mode drawn through the warp, as the simulation draws it
+            from ..runtime.warp import warp
+
+            u = warp(u, w * body.point_rot[:body.n_render, :, self.explore_mode])
+        return ((body.render_rest + u) @ R.T + s.state.position[b]).astype(np.float32)
 
     # ---- drawing and stats -------------------------------------------------------------
     def frame(self) -> Frame:
@@ -978,6 +1013,7 @@ class ViewerController:
                 "grab_hz": self.grab_hz, "poke_strength": self.poke_strength, "n_grabs": len(self.grabs),
                 "drag_mode": self.drag_mode, "click_tool": self.click_tool, "n_pins": len(self.pins),
                 "stiffness_scale": self.stiffness_scale, "damping_scale": self.damping_scale,
+                "warp": self.warping, "n_warped": sum(s.warp(b) for b in range(self.n_bodies)),
                 "n_active_modes": (max(self.n_modes) if self.n_active_modes is None else self.n_active_modes),
                 "n_modes": max(self.n_modes), "n_constraints": len(s.constraints), "n_drags": len(self.grabs),
                 "explore": self.explore, "explore_body": self.explore_body, "explore_mode": self.explore_mode,

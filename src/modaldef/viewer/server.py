@@ -462,6 +462,9 @@ class Viewer(ViserApp):
             if n_top:
                 h["modes"] = g.add_slider("Active modes", 1, n_top, 1, n_top,
                                           hint="simulate the lowest k modes of every body; the others rest")
+                h["warp"] = g.add_checkbox("Modal warping", c.warping,
+                                           hint="every body: the modes turn with the body's local rotation, so "
+                                                "bent and twisted shapes keep their length (off: linear modes)")
         with g.add_folder("Display"):
             h["surface"] = g.add_checkbox("Render surface", True)
             h["tets"] = g.add_checkbox("Tet mesh", False, hint="the simulation mesh (and fixed nodes)")
@@ -504,6 +507,7 @@ class Viewer(ViserApp):
         h["colour"].on_update(lambda e: c.set_display(color_by_displacement=h["colour"].value))
         if n_top:
             h["modes"].on_update(lambda e: c.set_n_active_modes(int(h["modes"].value)))
+            h["warp"].on_update(lambda e: c.set_warp(bool(h["warp"].value)))
             h["explore"].on_update(lambda e: (c.set_explore(h["explore"].value), self._refresh_freq()))
             h["mode"].on_update(lambda e: (self._explore_mode(), self._refresh_freq()))
             h["amplitude"].on_update(lambda e: c.set_explore(c.explore, amplitude=h["amplitude"].value))
