@@ -106,6 +106,12 @@ def _bar(p, info):
     assert L["1"] > 0.1
     # its second bending frequency is near Euler-Bernoulli's 6.27 times the first
     assert p["bending_frequency_ratio"] == pytest.approx(p["euler_bernoulli_ratio"], rel=0.1)
+    # the warped bar beside it: the same modal motion, drawn through the warp, lengthens far less
+    # (about half: the second mode turns its sections by more than a radian, see gallery/bar.py)
+    assert p["warped_same_motion"] == 0.0
+    Lw = p["warped_lengthening_rel_at"]
+    assert 0 < Lw["1"] < 0.6 * L["1"] and Lw["0.1"] < 0.6 * L["0.1"]
+    assert 1.0 < p["length_warped_m"] < p["length_linear_m"] - 0.1
 
 
 CHECKS = {"brain": _brain, "dodo": _dodo, "bunny": _bunny, "sphere": _sphere, "sheet": _sheet, "bat": _bat,

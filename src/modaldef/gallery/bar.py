@@ -5,6 +5,19 @@ linearly: q(t) = F0 / (2 w^2) (sin wt - wt cos wt)), so the video sweeps from sm
 looking motion to large amplitudes where the linear model's distortion shows: points move
 along straight lines, so the bent bar lengthens (by (1/2) int w'^2 dx to first order: four
 times as much at twice the amplitude) instead of keeping its length.
+
+Beside it the same bar with modal warping (runtime/warp.py) follows the same modal motion (the
+same oscillator, the same forcing): each point's displacement is turned with the local rotation
+of the mode.  What a person sees: at small amplitude the two bars are the same; as the amplitude
+grows the linear bar (front, orange) stretches out, its free end sliding along a straight
+vertical line, while the warped bar (behind, blue) curls, its free end drawn back towards the
+clamp, and stretches about half as much.  Measured (the full run, the 1 m bar at its largest
+amplitude, 0.3 m transverse): axis length 1.283 m linear, 1.146 m warped (``length_linear_m``,
+``length_warped_m``).  Warping keeps the length well where the rotation along the bar is
+moderate (this bar's first mode at the same 0.3 m: +5.1 % linear, -0.9 % warped), but the second
+mode turns its sections by up to 1.4 rad with a sign change along the bar, and a point's warp
+uses only its own rotation, not the turning integrated from the clamp: 14.7 % of the
+lengthening is left (28.3 % linear).
 """
 from __future__ import annotations
 
@@ -12,10 +25,11 @@ import numpy as np
 
 from .common import Run, Timer, one_frame, precompute_timed, rec_from_frames
 
-TITLE = "a bar in its second transverse mode at growing amplitude (linear distortion)"
+TITLE = "a bar in its second transverse mode at growing amplitude: linear (front) and warped (behind)"
 FIGURE = "2"
 L, W, H = 1.0, 0.12, 0.06
 TIP_DEFLECTION = 0.3 * L          # the largest transverse displacement reached [m]
+BESIDE = 0.45                     # the warped bar's offset along y in the video and the still [m]
 
 
 def build(quick: bool, timer: Timer):
@@ -39,14 +53,24 @@ def centreline(model) -> np.ndarray:
     return on[np.argsort(p[on, 0])]
 
 
-def lengthening(model, mode: int, q: float) -> float:
+def axis_length(model, positions) -> float:
+    """The length [m] of the bar's axis (the polyline through its centreline nodes) at node positions (n_nodes, 3)."""
+    x = positions[centreline(model)]
+    return float(np.linalg.norm(np.diff(x, axis=0), axis=1).sum())
+
+
+def lengthening(model, mode: int, q: float, warped: bool = False) -> float:
     """Relative change of the axis length when mode `mode` has amplitude q, averaged over +q and
-    -q (the mode's small axial part changes the length to first order in q, one way for each sign)."""
-    ids = centreline(model)
+    -q (the mode's small axial part changes the length to first order in q, one way for each sign);
+    warped: through modal warping (the displacement turned by the mode's rotation field)."""
+    from ..runtime.warp import warp
+
     out = 0.0
     for sign in (1.0, -1.0):
-        x = model.rest_positions[ids] + sign * q * model.modes[:, mode].reshape(-1, 3)[ids]
-        out += 0.5 * (np.linalg.norm(np.diff(x, axis=0), axis=1).sum() / L - 1.0)
+        u = sign * q * model.modes[:, mode].reshape(-1, 3)
+        if warped:
+            u = warp(u, sign * q * model.mode_rotations[:, mode].reshape(-1, 3))
+        out += 0.5 * (axis_length(model, model.rest_positions + u) / L - 1.0)
     return float(out)
 
 
@@ -66,37 +90,50 @@ def run(quick: bool) -> Run:
     peak = np.abs(model.render_matrix() @ model.modes[:, k]).reshape(-1, 3)[:, 2].max()
     q_final = TIP_DEFLECTION / peak
     f0 = 2 * omega * q_final / t_end                   # envelope F0 t / (2 w) reaches q_final at t_end
+    # the linear bar and the warped one, driven by the same modal force: the same modal motion
     sim = Simulation(model, dt=dt, damping=(0.0, 0.0))
+    warped = Simulation(model, dt=dt, damping=(0.0, 0.0), warp=True)
+    beside = np.array([0.0, BESIDE, 0.0], np.float32)
     g = np.zeros(model.n_modes)
     every = max(1, int(round(1 / (30 * dt))))
-    frames, times, q_sim = [sim.surface_positions().copy()], [0.0], [0.0]
+    frames, frames_w = [sim.surface_positions().copy()], [warped.surface_positions() + beside]
+    times, q_sim = [0.0], [0.0]
     step_timer = Timer()
     for i in range(n_steps):
         g[k] = f0 * np.sin(omega * (i + 0.5) * dt)      # the force at mid-step, held over it
         sim.apply_modal_force(g)
+        warped.apply_modal_force(g)
         with step_timer:
             sim.step(1)
+        warped.step(1)
         if (i + 1) % every == 0 or i + 1 == n_steps:
             frames.append(sim.surface_positions().copy())
+            frames_w.append(warped.surface_positions() + beside)
             times.append((i + 1) * dt)
         q_sim.append(float(sim.modal_state()[0][k]))
+    same_motion = float(np.abs(warped.modal_state()[0] - sim.modal_state()[0]).max())
     t = np.arange(n_steps + 1) * dt
     q_exact = f0 / (2 * omega ** 2) * (np.sin(omega * t) - omega * t * np.cos(omega * t))
     others = np.abs(np.delete(sim.modal_state()[0], k)).max()
     ground = [((0, 0, -0.45), (0, 0, 1))]
-    rec = rec_from_frames(times, [frames], [model.render_faces], [model.mass], ground)
-    # the still: the rest bar and the mode at a third, two thirds and all of the final amplitude
+    rec = rec_from_frames(times, [frames, frames_w], [model.render_faces] * 2, [model.mass] * 2, ground)
+    # the still: the rest bar at the back, then the mode at the final amplitude warped and, in
+    # front, linear (the same modal coordinate)
+    from ..runtime.warp import warp
+
     R = model.render_matrix()
-    copies = []
-    for j, s in enumerate((1 / 3, 2 / 3, 1.0)):
-        v = model.render_vertices + s * q_final * (R @ model.modes[:, k]).reshape(-1, 3)
-        copies.append((v + [0, 0.5 * (2 - j), 0], model.render_faces))
-    # the rest bar at the back, the largest amplitude in front
-    rest = rec_from_frames([0.0], [[model.render_vertices + [0, 1.5, 0]]], [model.render_faces], [model.mass], ground)
+    u = q_final * (R @ model.modes[:, k]).reshape(-1, 3)
+    uw = warp(u, q_final * (R @ model.mode_rotations[:, k]).reshape(-1, 3))
+    copies = [(model.render_vertices + uw + [0, 2 * BESIDE, 0], model.render_faces),
+              (model.render_vertices + u, model.render_faces)]
+    rest = rec_from_frames([0.0], [[model.render_vertices + [0, 4 * BESIDE, 0]]], [model.render_faces], [model.mass],
+                           ground)
     picture = one_frame(rest, 0, copies=copies)
-    spec = {"body": [{"color": [0.6, 0.62, 0.68]}] + [{"color": [0.85, 0.42, 0.30]}] * 3,
+    spec = {"body": [{"color": [0.6, 0.62, 0.68]}, {"color": [0.30, 0.52, 0.85]}, {"color": [0.85, 0.42, 0.30]}],
             "camera": {"position": [0.75, -2.3, 0.75], "target": [0.5, 0.7, -0.05], "fov": 40},
-            "caption": "bar, second transverse mode (figure 2)"}
+            "caption": "bar, second transverse mode (figure 2): linear (front) and warped"}
+    final_lin = sim.positions()
+    final_warp = warped.positions()
     freq = model.frequencies_hz
     physics = {
         "mode_index": k, "frequency_hz": float(freq[k]),
@@ -106,16 +143,27 @@ def run(quick: bool) -> Run:
         "amplitude_error_rel": float(np.abs(np.array(q_sim) - q_exact).max() / np.abs(q_exact).max()),
         "other_modes_max": float(others),
         "lengthening_rel_at": {f"{s:g}": lengthening(model, k, s * q_final) for s in (0.05, 0.1, 0.5, 1.0)},
+        "warped_lengthening_rel_at": {f"{s:g}": lengthening(model, k, s * q_final, warped=True)
+                                      for s in (0.05, 0.1, 0.5, 1.0)},
+        "length_linear_m": axis_length(model, final_lin),
+        "length_warped_m": axis_length(model, final_warp),
+        "warped_same_motion": same_motion,
         "peak_transverse_m": TIP_DEFLECTION,
     }
-    video = {"body": [{"color": [0.85, 0.42, 0.30]}], "camera": {"position": [0.2, -2.1, 0.35], "target": [0.5, 0.0, 0.0]}}
+    video = {"body": [{"color": [0.85, 0.42, 0.30]}, {"color": [0.30, 0.52, 0.85]}],
+             "camera": {"position": [0.2, -2.3, 0.6], "target": [0.5, 0.2, 0.0]},
+             "caption": "linear (front) and modal warping (behind): the same modal motion"}
     return Run(models=[model], rec=rec, picture=picture, spec=video, precompute_s=timer.seconds,
                n_steps=n_steps, step_s=step_timer.seconds, physics=physics, dt=dt,
-               notes="resonant forcing of the second z-bending mode, undamped", picture_spec=spec)
+               notes="resonant forcing of the second z-bending mode, undamped; the same modal motion drawn "
+                     "linear (front) and warped (behind)", picture_spec=spec)
 
 
 def view_scene(quick: bool) -> dict:
-    """The clamped bar as a scene, gravity off: grab it and pull to see the linear distortion."""
+    """The clamped bar twice as a scene, gravity off: the front one linear, the one behind with
+    modal warping; grab them and pull to see the linear one stretch and the warped one keep its length."""
     (model,) = build(quick, Timer())
     return {"title": TITLE, "dt": 1e-3, "gravity": [0, 0, 0], "ground": [{"point": [0, 0, -0.45]}],
-            "body": [{"model": model, "name": "bar", "damping": [1e-3, 0.5]}]}
+            "body": [{"model": model, "name": "bar", "damping": [1e-3, 0.5]},
+                     {"model": model, "name": "bar (warped)", "damping": [1e-3, 0.5], "warp": True,
+                      "position": [0.0, BESIDE, 0.0]}]}
