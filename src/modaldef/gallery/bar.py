@@ -9,9 +9,9 @@ times as much at twice the amplitude) instead of keeping its length.
 Beside it the same bar with modal warping (runtime/warp.py) follows the same modal motion (the
 same oscillator, the same forcing): each point's displacement is turned with the local rotation
 of the mode.  What a person sees: at small amplitude the two bars are the same; as the amplitude
-grows the linear bar (front, orange) stretches out, its free end sliding along a straight
-vertical line, while the warped bar (behind, blue) curls, its free end drawn back towards the
-clamp, and stretches about half as much.  Measured (the full run, the 1 m bar at its largest
+grows the linear bar (orange; below it in the video, in front in the still) stretches out, its
+free end sliding along a straight vertical line, while the warped bar (blue; above, behind) curls,
+its free end drawn back towards the clamp, and stretches about half as much.  Measured (the full run, the 1 m bar at its largest
 amplitude, 0.3 m transverse): axis length 1.283 m linear, 1.146 m warped (``length_linear_m``,
 ``length_warped_m``).  Warping keeps the length well where the rotation along the bar is
 moderate (this bar's first mode at the same 0.3 m: +5.1 % linear, -0.9 % warped), but the second
@@ -25,11 +25,12 @@ import numpy as np
 
 from .common import Run, Timer, one_frame, precompute_timed, rec_from_frames
 
-TITLE = "a bar in its second transverse mode at growing amplitude: linear (front) and warped (behind)"
+TITLE = "a bar in its second transverse mode at growing amplitude: linear and warped"
 FIGURE = "2"
 L, W, H = 1.0, 0.12, 0.06
 TIP_DEFLECTION = 0.3 * L          # the largest transverse displacement reached [m]
-BESIDE = 0.45                     # the warped bar's offset along y in the video and the still [m]
+BESIDE = 0.45                     # the warped bar's offset along y in the still and the live scene [m]
+ABOVE = 0.8                       # ... and its offset along z in the video (the bars never overlap) [m]
 
 
 def build(quick: bool, timer: Timer):
@@ -93,7 +94,7 @@ def run(quick: bool) -> Run:
     # the linear bar and the warped one, driven by the same modal force: the same modal motion
     sim = Simulation(model, dt=dt, damping=(0.0, 0.0))
     warped = Simulation(model, dt=dt, damping=(0.0, 0.0), warp=True)
-    beside = np.array([0.0, BESIDE, 0.0], np.float32)
+    beside = np.array([0.0, 0.0, ABOVE], np.float32)
     g = np.zeros(model.n_modes)
     every = max(1, int(round(1 / (30 * dt))))
     frames, frames_w = [sim.surface_positions().copy()], [warped.surface_positions() + beside]
@@ -131,7 +132,7 @@ def run(quick: bool) -> Run:
     picture = one_frame(rest, 0, copies=copies)
     spec = {"body": [{"color": [0.6, 0.62, 0.68]}, {"color": [0.30, 0.52, 0.85]}, {"color": [0.85, 0.42, 0.30]}],
             "camera": {"position": [0.75, -2.3, 0.75], "target": [0.5, 0.7, -0.05], "fov": 40},
-            "caption": "bar, second transverse mode (figure 2): linear (front) and warped"}
+            "caption": "bar (figure 2): linear front, warped behind"}
     final_lin = sim.positions()
     final_warp = warped.positions()
     freq = model.frequencies_hz
@@ -151,12 +152,12 @@ def run(quick: bool) -> Run:
         "peak_transverse_m": TIP_DEFLECTION,
     }
     video = {"body": [{"color": [0.85, 0.42, 0.30]}, {"color": [0.30, 0.52, 0.85]}],
-             "camera": {"position": [0.2, -2.3, 0.6], "target": [0.5, 0.2, 0.0]},
-             "caption": "linear (front) and modal warping (behind): the same modal motion"}
+             "camera": {"position": [0.3, -2.6, 0.6], "target": [0.5, 0.0, 0.3]},
+             "caption": "linear (below), warped (above)"}
     return Run(models=[model], rec=rec, picture=picture, spec=video, precompute_s=timer.seconds,
                n_steps=n_steps, step_s=step_timer.seconds, physics=physics, dt=dt,
                notes="resonant forcing of the second z-bending mode, undamped; the same modal motion drawn "
-                     "linear (front) and warped (behind)", picture_spec=spec)
+                     "linear and warped side by side", picture_spec=spec)
 
 
 def view_scene(quick: bool) -> dict:
