@@ -197,3 +197,13 @@ def test_simulate_warp_turns_warping_on_for_every_body(tmp_path):
         out[bool(flag)] = np.load(o)["vertices_0"][-1]
     # the same sagging cantilever: warped, its tip is drawn back towards the clamp
     assert out[True][:, 0].max() < out[False][:, 0].max() - 1e-3
+
+
+def test_gltf_refuses_warped_bodies(tmp_path):
+    # glTF morph targets are linear in the modal coordinates: a warped body cannot be exported so
+    from modaldef.cli.main import main
+
+    path = tmp_path / "s.toml"
+    path.write_text('duration = 0.01\n[[body]]\nshape = "box:0.2,0.2,0.2:1,1,1"\nmodes = 2\nwarp = true\n')
+    assert main(["simulate", str(path), "-o", str(tmp_path / "o.glb"), "--no-progress"]) != 0
+    assert not (tmp_path / "o.glb").exists()

@@ -44,6 +44,10 @@ def run(args) -> int:
     scene = Scene.from_toml(args.scene)
     if args.warp:
         scene.set_warp(None, True)
+    if out.suffix.lower() in (".glb", ".gltf"):
+        from ..export.gltf import check_scene_gltf
+
+        check_scene_gltf(scene)                 # warped bodies: say so before simulating
     t1 = time.perf_counter()
     if out.suffix.lower() == ".wav" and scene.sound is None:
         scene.enable_sound()                    # (the file's [sound] table sets where and how)

@@ -392,6 +392,19 @@ def _grounds(g: GltfBuilder, rec: dict) -> list[int]:
     return nodes
 
 
+def check_scene_gltf(scene) -> None:
+    """Refuse a scene with modal warping (its morph targets would draw the linear map, not what was
+    simulated): glTF morph targets are linear in the weights."""
+    warped = [b for b in range(scene.n_bodies) if scene.warp(b)]
+    if warped:
+        from ..errors import OptionError
+
+        raise OptionError(f"body {warped[0]} has modal warping (warp = true): glTF morph targets are linear in the "
+                          "modal coordinates and cannot show it; write .npz, .mp4 or .usd instead")
+
+
 def write_scene_gltf(path, scene, rec: dict, sparse: str = "auto") -> Path:
-    """Write a recorded scene as .glb / .gltf; returns the path."""
+    """Write a recorded scene as .glb / .gltf; returns the path.  Scenes with warped bodies are
+    refused (:func:`check_scene_gltf`)."""
+    check_scene_gltf(scene)
     return scene_gltf(scene, rec, sparse).write(path)

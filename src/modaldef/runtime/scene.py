@@ -93,7 +93,10 @@ class Scene:
     steps within 1e-12 of its target in tests/runtime/test_scene_warp.py).  Uniform gravity on an
     anchored warped body is pulled back at the current shape every step; a free body's frame takes
     gravity as before (its elastic modes do not).  Acceleration constraints use J z'' and leave
-    out the J' z' term of the warp's curvature.  Off by default: the linear map, exactly as before.
+    out the J' z' term of the warp's curvature.  The swept test's travel bounds (collision.sweep) use
+    the linear modes' reach: a warped displacement is never longer (|R~ u| <= |u|), though its rate
+    has the turning term besides.  glTF export refuses warped bodies (its morph targets are
+    linear).  Off by default: the linear map, exactly as before.
     """
 
     def __init__(self, spec: dict):
