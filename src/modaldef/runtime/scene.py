@@ -89,8 +89,10 @@ class Scene:
     D Th_p (the pull-back J^T f; for a free body the elastic part in the body frame).  The rows
     are linearized at the start of each (sub)step: contact is posed on that linearization and
     position constraints (pin, drag) are met in the warped shape by the step's Newton / chord
-    corrections on the warped row values (a dragged tip of a warped anchored cantilever ends its
-    steps within 1e-12 of its target in tests/runtime/test_scene_warp.py).  Uniform gravity on an
+    corrections on the warped row values, not exactly: a dragged tip of a warped anchored
+    cantilever (1 m, 240 steps/s, tests/runtime/test_scene_warp.py) ends its steps within 1e-13 m
+    of the step's goal on a 7 cm swing; on a 27 cm swing whose target starts at about 2 m/s the
+    median miss is 4e-14 m and the worst 8e-10 m (the first steps; the linear body: 2e-16 m).  Uniform gravity on an
     anchored warped body is pulled back at the current shape every step; a free body's frame takes
     gravity as before (its elastic modes do not).  Acceleration constraints use J z'' and leave
     out the J' z' term of the warp's curvature.  The swept test's travel bounds (collision.sweep) use
