@@ -51,13 +51,14 @@ def load_for(deflection: float, v1: float) -> float:
     return alpha * LENGTH / (3.0 * v1)
 
 
-def _rest(sim: modaldef.Simulation, max_steps: int = 4000) -> None:
-    """Step until the modal coordinates stop changing (1e-12 relative over 5 steps)."""
+def _rest(sim: modaldef.Simulation, max_steps: int = 4000, tol: float = 1e-10) -> None:
+    """Step until the modal coordinates stop changing (tol relative over 5 steps; a warped drag
+    is met to 1e-11 of the size each step, so its rest carries that much jitter)."""
     prev = None
     for _ in range(max_steps // 5):
         sim.step(5)
         z = sim.state.x[0].copy()
-        if prev is not None and np.abs(z - prev).max() <= 1e-12 * np.abs(z).max():
+        if prev is not None and np.abs(z - prev).max() <= tol * np.abs(z).max():
             return
         prev = z
     raise AssertionError("the beam did not come to rest")

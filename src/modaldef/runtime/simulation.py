@@ -682,7 +682,15 @@ class Simulation:
 
         it = 0
         last = wsys["y"]
-        starts = ((last,) if last is not None and last.shape == wanted.shape else ()) + (wanted,)
+        starts = (wanted,)
+        if last is not None and last.shape == wanted.shape:
+            # the warp's correction y - d changes smoothly: carry it (extrapolated) to the new
+            # targets; then the last answer itself; then the linear answer
+            corr = last - wsys["wanted"]
+            prev = wsys.get("corr")
+            guess = wanted + (2.0 * corr - prev if prev is not None and prev.shape == corr.shape else corr)
+            starts = (guess, last, wanted)
+            wsys["corr"] = corr
         goal = wanted
         for frac in (1.0, 0.5, 0.25, 0.125, 0.0625):
             if frac < 1.0:

@@ -87,15 +87,12 @@ def _series_derivatives(x):
             (-1.0 / 120.0) * (1.0 - x / 21.0 * (1.0 - x / 48.0 * (1.0 - 2.0 * x / 165.0))))
 
 
+_I1, _I2 = np.array([1, 2, 0]), np.array([2, 0, 1])
+
+
 def _cross(a, b):
     """a x b over the last axis (3,) (np.cross is slow on many short rows)."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape), np.result_type(a, b))
-    np.subtract(a1 * b2, a2 * b1, out=out[..., 0])
-    np.subtract(a2 * b0, a0 * b2, out=out[..., 1])
-    np.subtract(a0 * b1, a1 * b0, out=out[..., 2])
-    return out
+    return a[..., _I1] * b[..., _I2] - a[..., _I2] * b[..., _I1]
 
 
 def _dot(a, b):
@@ -106,9 +103,11 @@ def warp(u, theta):
     """Warped displacements R~(theta) u: u, theta (..., 3) -> (..., 3)."""
     u = np.asarray(u, dtype=float)
     theta = np.asarray(theta, dtype=float)
-    _, a, b = _coefficients(_dot(theta, theta), derivatives=False)
-    tu = _cross(theta, u)
-    return u + a[..., None] * tu + b[..., None] * _cross(theta, tu)
+    t2 = _dot(theta, theta)
+    _, a, b = _coefficients(t2, derivatives=False)
+    # theta x (theta x u) = theta (theta . u) - u t^2
+    ttu = theta * _dot(theta, u)[..., None] - u * t2[..., None]
+    return u + a[..., None] * _cross(theta, u) + b[..., None] * ttu
 
 
 def rotate_to_local(f, theta):
