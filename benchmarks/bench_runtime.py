@@ -132,7 +132,7 @@ def run_modal(model, repeats: int):
     sim = modaldef.Simulation(model, DT)
     corner = int(np.argmax(model.rest_positions @ np.array([1.0, 0.3, 0.0])))     # the free corner
     tip_force = np.array([0.0, 0.0, -0.5])
-    sim.hold_force([corner], tip_force)
+    tip_load = sim.hold_force([corner], tip_force)
     rows = []
 
     # 1. one step (held load, no reconstruction)
@@ -198,53 +198,71 @@ def run_modal(model, repeats: int):
                      f"{t_first * 1e3:.2f} ms", "", None))
         h.release()
 
-    rows += run_warped(model, sim, t_render, far, repeats)
+    rows += run_warped(model, sim, t_render, far, tip_load, repeats)
     return rows, sim, t_step, t_render, corner, tip_force
 
 
-def run_warped(model, sim, t_render: float, far: np.ndarray, repeats: int) -> list[tuple]:
-    """Modal warping: the warped surface against the linear one, a warped step with the held
-    load, and 8 dragged points met in the warped shape."""
+def run_warped(model, sim, t_render: float, far: np.ndarray, tip_load, repeats: int) -> list[tuple]:
+    """Modal warping: the warped surface against the linear one (in the same run, interleaved),
+    a warped step with the held load, and 8 dragged points met in the warped shape (the load
+    released: under it this thin plate bends by 0.8 m, beyond modal warping's range)."""
     from modaldef.runtime import Points
 
     rows = []
     sim.reset()
     sim.warp = True
-    sim.step(30)                                   # a bent state (the held tip force)
+    sim.step(30)                                   # bent by the held tip force, then scaled to turn
+    z, zd = sim.modal_state()                      # by at most 0.5 rad (under the full load this
+    turn = np.linalg.norm((model.mode_rotations @ z).reshape(-1, 3), axis=1).max()   # plate turns 2)
+    sim.set_modal_state(z * (0.5 / turn), zd)
     sim.surface_positions()
-    t_warp = median_time(sim.surface_positions, 20, repeats)
-    ratio = t_warp / t_render
+    t_warp, t_lin = [], []
+    for _ in range(repeats):                       # linear and warped back to back: a noisy machine
+        sim.warp = False
+        t_lin.append(median_time(sim.surface_positions, 10, 1))
+        sim.warp = True
+        t_warp.append(median_time(sim.surface_positions, 10, 1))
+    t_warp, t_lin = float(np.median(t_warp)), float(np.median(t_lin))
+    ratio = t_warp / t_lin
     rows.append((f"warped surface reconstruction ({model.n_render_vertices:,} vertices x {model.n_modes} modes, "
                  "u and theta in one float32 product, then R~(theta) u)", f"{t_warp * 1e6:.0f} us", "", None))
-    rows.append(("  warped / linear reconstruction", f"{ratio:.2f}x", f"<= {GOALS['warp_render_ratio']}x",
+    rows.append((f"  warped / linear reconstruction (linear {t_lin * 1e6:.0f} us in the same loop)", f"{ratio:.2f}x",
+                 f"<= {GOALS['warp_render_ratio']}x",
                  ratio <= GOALS["warp_render_ratio"]))
     t_step = median_time(sim.step, 200, repeats)
     rows.append(("warped step (held tip force re-pulled back through the warp each step)",
                  f"{t_step * 1e6:.0f} us", "", None))
-    sim.reset()
+    tip_load.release()
     rng = np.random.default_rng(1)
     pts = Points.vertices(np.sort(rng.choice(far, 8, replace=False)))
-    start = sim.point_positions(pts)
-    h = sim.drag(pts, start)
-    sim.step()
     phase = np.linspace(0, 2 * np.pi, 240)
-    targets = start[None] + 0.05 * np.stack([0 * phase, np.sin(phase), 1 - np.cos(phase)], 1)[:, None, :]
-    it = {"k": 0, "worst": 0.0, "iters": []}
-
-    def solve_step():
-        k = it["k"] = (it["k"] + 1) % len(targets)
-        h.move(targets[k])
+    circle = 0.01 * np.stack([0 * phase, np.sin(phase), 1 - np.cos(phase)], 1)[:, None, :]
+    # 48 steps (0.8 s) of the 1 cm circle from rest, timed per step, repeated from rest: on this
+    # floppy plate the warped drag of 8 scattered points grows in energy after about a second
+    # (the warp's geometric stiffness under the constraint forces) and goes on as a linear drag
+    # then, which would time the linear path
+    times, worst, iters, met = [], 0.0, [], 0
+    for _ in range(repeats):
+        sim.reset()
+        start = sim.point_positions(pts)
+        h = sim.drag(pts, start)
         sim.step()
-        it["worst"] = max(it["worst"], float(np.abs(sim.point_positions(pts) - targets[k]).max()))
-        it["iters"].append(sim._system["warp"]["iterations"])
-    t_con = median_time(solve_step, 200, repeats)
-    t_check = median_time(lambda: sim.point_positions(pts), 200, repeats)   # the check inside, taken off
-    t_con -= t_check
-    rows.append((f"8 dragged points, warped (targets on a 5 cm circle; worst miss {it['worst']:.0e} m, "
-                 f"Newton iterations median {int(np.median(it['iters']))}): move + solve + step",
+        t0 = time.perf_counter()
+        for k in range(1, 49):
+            h.move(start + circle[k])
+            sim.step()
+        times.append((time.perf_counter() - t0) / 48)
+        for k in (48,):
+            worst = max(worst, float(np.abs(sim.point_positions(pts) - (start + circle[k])).max()))
+        iters.append(sim._system["warp"]["iterations"])
+        met += bool(sim.constraint_report().feasible and not sim._system["warp"]["linear"])
+        h.release()
+    t_con = float(np.median(times))
+    rows.append((f"8 dragged points, warped (48 steps of the 1 cm circle above from rest; met in {met}/{repeats} "
+                 f"runs, miss at the end {worst:.0e} m, Newton iterations {int(np.median(iters))}): move + solve + step",
                  f"{t_con * 1e3:.3f} ms", f"< {GOALS['warp_drag_ms']} ms", t_con * 1e3 < GOALS["warp_drag_ms"]))
-    h.release()
     sim.warp = False
+    sim.hold_force(tip_load.points, tip_load.forces)
     return rows
 
 

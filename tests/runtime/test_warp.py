@@ -45,13 +45,17 @@ def test_warp_is_the_mean_rotation_of_the_path(scale):
 
 
 def test_float32_render_warp_matches_the_float64_map():
-    theta = (RNG.normal(size=(5000, 3)) * RNG.uniform(0, 1.5, size=(5000, 1))).astype(np.float32)
-    theta[:100] *= 1e-4                                        # the series branch
-    u = RNG.normal(size=(5000, 3)).astype(np.float32)
-    out = np.ones((5000, 3), np.float32)
-    warp_render(u, theta, out)
+    n = 5000
+    theta = (RNG.normal(size=(n, 3)) * RNG.uniform(0, 1.2, size=(n, 1))).astype(np.float32)
+    theta[:100] *= 1e-4
+    theta[100:110] *= 3.0                                       # beyond the polynomials: exact
+    u = RNG.normal(size=(n, 3)).astype(np.float32)
+    out = np.ones((n, 3), np.float32)
+    ut = np.ascontiguousarray(np.concatenate([u.T, theta.T]))
+    warp_render(ut, out, np.empty((6, n), np.float32))
     want = 1.0 + warp(u.astype(float), theta.astype(float))
-    assert np.abs(out - want).max() < 2e-6 * np.abs(want).max()
+    err = np.abs(out - want).max(axis=1) / np.linalg.norm(u, axis=1)
+    assert err.max() < 1e-6
 
 
 def test_a_twist_moves_points_on_arcs():

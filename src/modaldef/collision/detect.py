@@ -156,11 +156,9 @@ def geometry(bodies: BodySet, cm: CollisionModel, state: State, only: np.ndarray
             zg = z[modes].astype(np.float32)
             disp = (zg @ grp.basis_t).reshape(len(ids), n, 3)
             if grp.rot_t is not None:                  # modal warping: R~(theta) u per vertex
-                from ..runtime.warp import warp_render
+                from ..runtime.warp import warp
 
-                theta = (zg @ grp.rot_t).reshape(len(ids), n, 3)
-                disp = np.stack([warp_render(disp[g], theta[g], np.zeros((n, 3), np.float32))
-                                 for g in range(len(ids))])
+                disp = warp(disp, (zg @ grp.rot_t).reshape(len(ids), n, 3))
             local = disp + grp.rest                                          # float64
         else:
             local = np.broadcast_to(grp.rest, (len(ids), n, 3))

@@ -906,9 +906,14 @@ class Simulation:
             self._render_out = np.empty((self.model.n_render_vertices, 3), dtype=np.float32)
         if self._warp and getattr(self, "_render_warp_basis", None) is None:
             m = self.model
-            both = np.stack([self._render_basis, m.render_rotation_basis(np.float32).T], axis=1)
-            self._render_warp_basis = np.ascontiguousarray(both)
-            self._render_warp_out = np.empty((2, m.n_render_vertices, 3), dtype=np.float32)
+            nv, n = m.n_render_vertices, m.n_modes
+            # component-major (u_x | u_y | u_z | theta_x | theta_y | theta_z), each nv long, so the
+            # per-vertex warp runs over contiguous arrays
+            soa = [np.asarray(b, np.float32).reshape(nv, 3, n).transpose(1, 0, 2).reshape(3 * nv, n)
+                   for b in (m.render_basis(np.float32), m.render_rotation_basis(np.float32))]
+            self._render_warp_basis = np.ascontiguousarray(np.concatenate(soa).T)     # (n_modes, 6 nv)
+            self._render_warp_out = np.empty((6, nv), dtype=np.float32)
+            self._render_warp_work = np.empty((6, nv), dtype=np.float32)
 
     def surface_positions(self, out: np.ndarray | None = None) -> np.ndarray:
         """(n_render_vertices, 3) float32 world positions of the render vertices, ready to draw.
@@ -923,9 +928,9 @@ class Simulation:
         np.copyto(self._z32[:k], self.state.x[0, :k], casting="same_kind")
         if self._warp:                     # u and theta in one product, then R~(theta) u per vertex
             ut = self._render_warp_out
-            np.dot(self._z32[:k], self._render_warp_basis[:k].reshape(k, -1), out=ut.reshape(-1))
+            np.dot(self._z32[:k], self._render_warp_basis[:k], out=ut.reshape(-1))
             np.copyto(flat, self._render_rest)
-            warp_render(ut[0], ut[1], buf)
+            warp_render(ut, buf, self._render_warp_work)
             return buf
         np.dot(self._z32[:k], self._render_basis[:k], out=flat)
         np.add(flat, self._render_rest, out=flat)

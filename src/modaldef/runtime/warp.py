@@ -292,26 +292,63 @@ def warped_targets(values, jacobian, y0, targets, scale, tol: float = 1e-12, max
     return y, r, max_iter
 
 
-def warp_render(u: np.ndarray, theta: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """out += R~(theta) u for many float32 points (the per-frame surface): u, theta, out (n, 3) float32.
+# The render path's coefficients as polynomials in t^2 (no trigonometry per vertex): a to 5
+# terms, b to 4; below t^2 = _RENDER_T2 (|theta| <= 1 rad) their errors are below 1e-8 of a and
+# 2e-7 of b (float32 round-off); vertices turned further take the exact map.
+_RENDER_T2 = 1.0
 
-    The same map as :func:`warp`, written for speed: float32 coefficients with their series below
-    t^2 = 0.1 (float32 cancellation stays below 1e-6 relative of the warp's correction there)."""
-    t2 = np.einsum("ij,ij->i", theta, theta)
-    small = t2 < 0.1
-    t = np.sqrt(t2)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        a = (1.0 - np.cos(t)) / t2
-        b = (t - np.sin(t)) / (t2 * t)
-    if small.any():
-        ts = t2[small]
-        a[small] = 0.5 * (1.0 - ts / 12.0 * (1.0 - ts / 30.0 * (1.0 - ts / 56.0)))
-        b[small] = (1.0 - ts / 20.0 * (1.0 - ts / 42.0 * (1.0 - ts / 72.0))) / 6.0
-    tu = _cross(theta, u)
-    ttu = _cross(theta, tu)
-    tu *= a[:, None]
-    ttu *= b[:, None]
-    out += u
-    out += tu
-    out += ttu
+
+def warp_render(ut: np.ndarray, out: np.ndarray, work: np.ndarray) -> np.ndarray:
+    """out (n, 3) float32 += R~(theta) u for the per-frame surface.
+
+    ut (6, n) float32: the rows u_x, u_y, u_z, theta_x, theta_y, theta_z (one matrix-vector
+    product with a component-major basis); work (6, n) float32 scratch.  The same map as
+    :func:`warp`, written as x = s u + a (theta x u) + b (theta . u) theta with s = 1 - b t^2,
+    in about 55 passes over contiguous float32 arrays."""
+    ux, uy, uz, tx, ty, tz = ut
+    t2, a, b, d, w, c = work
+    np.multiply(tx, tx, out=t2)
+    np.multiply(ty, ty, out=w)
+    t2 += w
+    np.multiply(tz, tz, out=w)
+    t2 += w
+    np.multiply(t2, 1.0 / 3628800.0, out=a)     # a = 1/2 - x/24 + x^2/720 - x^3/40320 + x^4/3628800
+    a -= 1.0 / 40320.0
+    a *= t2
+    a += 1.0 / 720.0
+    a *= t2
+    a -= 1.0 / 24.0
+    a *= t2
+    a += 0.5
+    np.multiply(t2, -1.0 / 362880.0, out=b)     # b = 1/6 - x/120 + x^2/5040 - x^3/362880
+    b += 1.0 / 5040.0
+    b *= t2
+    b -= 1.0 / 120.0
+    b *= t2
+    b += 1.0 / 6.0
+    np.multiply(tx, ux, out=d)                                   # d = b (theta . u)
+    np.multiply(ty, uy, out=w)
+    d += w
+    np.multiply(tz, uz, out=w)
+    d += w
+    d *= b
+    np.multiply(b, t2, out=b)                                    # s = 1 - b t^2 (b is spent)
+    np.subtract(1.0, b, out=b)
+    s = b
+    for col, (p, q, r, k) in enumerate(((ty, uz, tz, uy), (tz, ux, tx, uz), (tx, uy, ty, ux))):
+        np.multiply(p, q, out=c)                                 # (theta x u)_col
+        np.multiply(r, k, out=w)
+        c -= w
+        c *= a
+        np.multiply(s, ut[col], out=w)
+        c += w
+        np.multiply(d, ut[3 + col], out=w)
+        c += w
+        out[:, col] += c
+    if float(t2.max()) > _RENDER_T2:                              # rare: far turned vertices, exactly
+        far = np.flatnonzero(t2 > _RENDER_T2)
+        u = ut[:3, far].T.astype(float)
+        th = ut[3:, far].T.astype(float)
+        out[far] += (warp(u, th) - (s[far, None] * u + a[far, None] * _cross(th, u)
+                                    + d[far, None] * th)).astype(np.float32)
     return out
