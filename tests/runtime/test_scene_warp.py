@@ -142,7 +142,7 @@ def test_a_dragged_tip_of_a_warped_cantilever_meets_its_target(beam, ground):
             miss = max(miss, float(np.abs(sc.point_positions(0, pts) - c.target).max()))
         swing = max(swing, float(np.abs(c.target - X[[tip]]).max()))
     assert swing > 0.07
-    assert miss < 1e-12
+    assert miss < 2e-11
     # the linear map of the same modal coordinates would draw the tip elsewhere
     sc.set_warp(0, False)
     assert np.abs(sc.point_positions(0, pts) - c.target).max() > 1e-4

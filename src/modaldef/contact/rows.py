@@ -341,7 +341,7 @@ def row_velocities(bodies: BodySet, state: State, rows: Rows, R: np.ndarray | No
 def _world(bodies, state, R, rows, side):
     out = np.array(rows.world_b, float, copy=True)
     for b, sel, X, Bp, Th in _points(bodies, rows, side):
-        pl = deformed_points(X, Bp, Th, state.modal[0, bodies.modes_of(b)])[0]
+        pl = deformed_points(X, Bp, Th, state.modal[0, bodies.modes_of(b)], jacobian=False)[0]
         out[sel] = pl @ R[b].T + state.position[b]
     return out
 

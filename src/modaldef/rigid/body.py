@@ -29,15 +29,18 @@ from ..errors import OptionError
 from ..model import ModalModel
 
 
-def deformed_points(X: np.ndarray, B: np.ndarray, Th: np.ndarray | None, z: np.ndarray):
+def deformed_points(X: np.ndarray, B: np.ndarray, Th: np.ndarray | None, z: np.ndarray, jacobian: bool = True):
     """(p (e, 3), J (e, 3, n_modes)): body-frame deformed points and their modal Jacobian
     d p / d z, for rest points X (e, 3), basis B (e, 3, n_modes), rotation rows Th (e, 3, n_modes)
     (None: the linear map, p = X + B z and J = B itself) and modal coordinates z (n_modes,).
-    Warped: p = X + R~(Th z) B z and J = Rt B + D Th at z (exact at z; a linearization about it)."""
+    Warped: p = X + R~(Th z) B z and J = Rt B + D Th at z (exact at z; a linearization about it);
+    jacobian=False: J is None (the positions only, cheaper when warped)."""
     if Th is None:
         return X + B @ z, B
-    from ..runtime.warp import warp_jacobians
+    from ..runtime.warp import warp, warp_jacobians
 
+    if not jacobian:
+        return X + warp(B @ z, Th @ z), None
     x, Rt, D = warp_jacobians(B @ z, Th @ z)
     return X + x, Rt @ B + D @ Th
 

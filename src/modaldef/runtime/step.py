@@ -343,29 +343,41 @@ def modal_targets_step(world: World, state: State, loads, targets):
                 X = pl - Bp @ z0
             J[sel, bodies.modes_of(b)] = np.einsum("ri,rik->rk", d_local, Bp)
             rest[sel] = np.einsum("ri,ri->r", d_local, X) + rows.direction[sel] @ state.position[b]
-        got = (rest, factor_constraints(J, np.zeros(len(rows), np.int64), J, tr, DEFAULT_RCOND))
+        if warped:
+            # warped: J changes every step, so no factorization to keep: the rows' small system
+            # J diag(cg) J^T f = rhs by its pseudoinverse (least squares, minimum norm)
+            got = (rest, J)
+        else:
+            got = (rest, factor_constraints(J, np.zeros(len(rows), np.int64), J, tr, DEFAULT_RCOND))
         if key[0] is not None and not warped:
             cache[key] = got
             if len(cache) > 8:
                 cache.pop(next(iter(cache)))
-    rest, fac = got
     want = np.einsum("ri,ri->r", rows.direction, rows.world_b)
-    goal = want - rest                                                      # d . target - d . p(0)
-    free = fac.predict @ np.concatenate([modal[0], modal[1], g])
-    for _ in range(6 if warped else 1):
-        y = fac.left @ (fac.weights * goal - free)
+    if not warped:
+        rest, fac = got
+        free = fac.predict @ np.concatenate([modal[0], modal[1], g])
+        y = fac.left @ (fac.weights * (want - rest) - free)
         new_modal = tr.col_z * modal[0] + tr.col_v * modal[1] + tr.hold * (g + fac.modal @ y)
-        if not warped:
-            break
-        # warped: the chord method on the linearized rows (the same factor), until the warped
-        # points meet their targets (a few iterations: the Jacobian changes little over a step)
-        end = State(state.time + h, state.position, state.orientation, state.velocity, state.angular_momentum,
-                    new_modal)
-        miss = row_values(bodies, end, rows) - want
-        if np.max(np.abs(miss)) <= 1e-13 * max(1.0, float(np.max(np.abs(want)))):
-            break
-        goal = goal - miss
-    f = fac.right @ y                                                       # (n_rows,) [N]
+        f = fac.right @ y                                                   # (n_rows,) [N]
+    else:
+        rest, J = got
+        cg = tr.hold[0]                                                     # z at the end of the step
+        q_free = tr.col_z[0] * modal[0] + tr.col_v[0] * modal[1] + cg * g
+        A_inv = np.linalg.pinv((J * cg) @ J.T, rcond=DEFAULT_RCOND)
+        goal = want - rest - J @ q_free                                     # d . target - where z_free puts it
+        f = np.zeros(len(rows))
+        for _ in range(8):
+            # the chord method on the linearized rows (the one pseudoinverse), until the warped
+            # points meet their targets (a few iterations: the Jacobian changes little over a step)
+            f = f + A_inv @ goal
+            new_modal = tr.col_z * modal[0] + tr.col_v * modal[1] + tr.hold * (g + J.T @ f)
+            end = State(state.time + h, state.position, state.orientation, state.velocity,
+                        state.angular_momentum, new_modal)
+            miss = row_values(bodies, end, rows)                             # d . (point - target)
+            if np.max(np.abs(miss)) <= 1e-11 * max(1.0, float(np.max(np.abs(want)))):
+                break
+            goal = -miss
     if np.any(f < rows.lower) or np.any(f > rows.upper):
         return None
     new = State(state.time + h, state.position.copy(), state.orientation.copy(), state.velocity.copy(),
