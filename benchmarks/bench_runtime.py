@@ -226,7 +226,20 @@ def run_warped(model, sim, t_render: float, far: np.ndarray, tip_load, repeats: 
     ratio = t_warp / t_lin
     rows.append((f"warped surface reconstruction ({model.n_render_vertices:,} vertices x {model.n_modes} modes, "
                  "u and theta in one float32 product, then R~(theta) u)", f"{t_warp * 1e6:.0f} us", "", None))
-    rows.append((f"  warped / linear reconstruction (linear {t_lin * 1e6:.0f} us in the same loop)", f"{ratio:.2f}x",
+    junk = np.ones(64 * 2 ** 20 // 8)
+    cold_w, cold_l = [], []
+    for _ in range(repeats):                       # caches flushed before each call, as a frame finds them
+        sim.warp = False
+        cold_l.append(median_cold(sim.surface_positions, junk.sum, 3))
+        sim.warp = True
+        cold_w.append(median_cold(sim.surface_positions, junk.sum, 3))
+    cold_w, cold_l = float(np.median(cold_w)), float(np.median(cold_l))
+    rows.append(("  warped / linear reconstruction, caches flushed before each call",
+                 f"{cold_w / cold_l:.2f}x ({cold_w * 1e6:.0f} / {cold_l * 1e6:.0f} us)",
+                 f"<= {GOALS['warp_render_ratio']}x", cold_w / cold_l <= GOALS["warp_render_ratio"]))
+    mib = model.n_render_vertices * 3 * model.n_modes * 4 / 2 ** 20
+    rows.append((f"  warped / linear reconstruction, warm caches (linear {t_lin * 1e6:.0f} us in the same loop; "
+                 f"its {mib:.1f} MiB basis can stay in the cache, the warped {2 * mib:.1f} MiB less so)", f"{ratio:.2f}x",
                  f"<= {GOALS['warp_render_ratio']}x",
                  ratio <= GOALS["warp_render_ratio"]))
     t_step = median_time(sim.step, 200, repeats)
