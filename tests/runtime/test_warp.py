@@ -14,8 +14,8 @@ import scipy.linalg as sla
 import modaldef
 from modaldef.errors import OptionError
 from modaldef.runtime import Points
-from modaldef.runtime.warp import (rotate_to_local, rotate_to_world, rotation_field, warp, warp_jacobians,
-                                   warp_pullback, warp_render, warp_tangent, warped_targets)
+from modaldef.runtime.warp import (rotation_field, warp, warp_jacobians, warp_pullback, warp_render, warp_tangent,
+                                   warped_targets)
 
 RNG = np.random.default_rng(7)
 SHAPES = ["beam:1,0.1,0.1:8", "box:1,0.6,0.4:3,2,2", "sphere:0.5:3"]
@@ -39,9 +39,6 @@ def test_warp_is_the_mean_rotation_of_the_path(scale):
     u = RNG.normal(size=(6, 3))
     want = np.stack([mean_rotation(t) @ ui for t, ui in zip(theta, u)])
     np.testing.assert_allclose(warp(u, theta), want, rtol=0, atol=2e-15 * 6)
-    rot = np.stack([sla.expm(_skew(t)) for t in theta])
-    np.testing.assert_allclose(rotate_to_local(u, theta), np.einsum("kji,kj->ki", rot, u), atol=1e-14)
-    np.testing.assert_allclose(rotate_to_world(rotate_to_local(u, theta), theta), u, atol=1e-14)
 
 
 def test_float32_render_warp_matches_the_float64_map():
@@ -297,3 +294,25 @@ def test_gravity_energy_is_balanced_when_warped(beam):
         drift.append((max(es) - min(es)) / scale)
         assert e0 == 0.0
     assert drift[0] < 0.05 and drift[1] < 0.7 * drift[0]
+
+
+def test_a_target_out_of_reach_stays_bounded(beam):
+    # the tip led round a circle that would stretch the beam by up to 13 %: the warped shapes
+    # cannot follow all of it; the body must stay bounded (it once blew up to 1e34 J) and never
+    # jump when the drag goes on linearly
+    tip = Points.nodes([_tip(beam)])
+    runs = {}
+    for w in (False, True):
+        sim = modaldef.Simulation(beam, dt=1 / 60, warp=w)
+        start = sim.point_positions(tip)
+        c = sim.drag(tip, start)
+        energy, jump = [], 0.0
+        for k, ph in enumerate(np.linspace(0, 2 * np.pi, 240)):
+            before = sim.point_positions(tip)
+            c.move(start + 0.3 * np.array([0.0, np.sin(ph), 1 - np.cos(ph)]))
+            sim.step()
+            jump = max(jump, float(np.linalg.norm(sim.point_positions(tip) - before)))
+            energy.append(float(sim.modal_energy().sum()))
+        runs[w] = (max(energy), jump)
+    assert runs[True][0] < 10 * runs[False][0]
+    assert runs[True][1] < 3 * 0.3 * 2 * np.pi / 240                # no step much longer than the target's

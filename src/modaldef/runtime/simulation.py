@@ -565,26 +565,11 @@ class Simulation:
                 "y": None, "iterations": 0, "residual": np.zeros(len(kinds_all)), "linear": False,
                 "wanted": None, "offset": None}
 
-    def _warped_values_now(self, wsys: dict) -> np.ndarray:
-        """(m,) the constrained rows' warped values in the present state (start of the step)."""
+    @staticmethod
+    def _warped_values(wsys: dict, q: np.ndarray) -> np.ndarray:
+        """(m,) the constrained rows' warped values for modal quantities q (3 kinds, k) (z, z', z''):
+        positions R~ u (the displacement from rest), rates the warp's tangent map of z' or z''."""
         kinds, psi, rot = wsys["kinds"], wsys["psi"], wsys["rot"]
-        z, zd = self._xk[0], self._xk[1]
-        P = len(kinds) // 3
-        u, th = (psi @ z).reshape(P, 3), (rot @ z).reshape(P, 3)
-        out = warp(u, th).reshape(-1)
-        if np.any(kinds != 0):          # velocities now (acceleration rows: the caller's)
-            v = warp_tangent(u, th, (psi @ zd).reshape(P, 3), (rot @ zd).reshape(P, 3)).reshape(-1)
-            out[kinds == 1] = v[kinds == 1]
-        return out
-
-    def _warped_values(self, s: dict) -> np.ndarray:
-        """(m,) the constrained rows' warped values after this step, for the step's modal force
-        s["g_total"] (positions: R~ u, the displacement from rest; rates: the tangent map)."""
-        wsys, k = s["warp"], self._k
-        coef, kinds, psi, rot = wsys["coef"], wsys["kinds"], wsys["psi"], wsys["rot"]
-        zvg = s["zvg"].copy()
-        zvg[2] = s["g_total"]
-        q = np.einsum("kcr,cr->kr", coef, zvg)
         P = len(kinds) // 3
         u, th = (psi @ q[0]).reshape(P, 3), (rot @ q[0]).reshape(P, 3)
         out = warp(u, th).reshape(-1)
@@ -705,8 +690,8 @@ class Simulation:
                     break
             if good(y, r):
                 break
-            if frac == 1.0:
-                now = self._warped_values_now(wsys)
+            if frac == 1.0:                  # where the rows are now (acceleration rows: as wanted)
+                now = self._warped_values(wsys, np.stack([self._xk[0], self._xk[1], self._xk[1]]))
                 now[kinds == 2] = wanted[kinds == 2]
         wsys["iterations"] = it
         if not good(y, r):
@@ -807,7 +792,9 @@ class Simulation:
         g_total = np.add(zvg[2], gc, out=s["g_total"])
         if "warp" in s:                           # the miss of the warped shape
             wsys = s["warp"]
-            wsys["residual"] = self._warped_values(s) - s["target_w"] / wsys["weights"]
+            zvg_end = np.stack([zvg[0], zvg[1], s["g_total"]])
+            q_end = np.einsum("kcr,cr->kr", wsys["coef"], zvg_end)
+            wsys["residual"] = self._warped_values(wsys, q_end) - s["target_w"] / wsys["weights"]
             np.multiply(wsys["residual"], wsys["weights"], out=s["resid"])
         return g_total
 

@@ -110,20 +110,6 @@ def warp(u, theta):
     return u + a[..., None] * _cross(theta, u) + b[..., None] * ttu
 
 
-def rotate_to_local(f, theta):
-    """R(theta)^T f, with R = exp([theta]x): world vectors f (..., 3) into the points' local frames."""
-    f = np.asarray(f, dtype=float)
-    theta = np.asarray(theta, dtype=float)
-    s, a, _ = _coefficients(_dot(theta, theta), derivatives=False)
-    tf = _cross(theta, f)
-    return f - s[..., None] * tf + a[..., None] * _cross(theta, tf)
-
-
-def rotate_to_world(f, theta):
-    """R(theta) f: local vectors f (..., 3) to world (the inverse of :func:`rotate_to_local`)."""
-    return rotate_to_local(f, -np.asarray(theta))
-
-
 def warp_tangent(u, theta, du, dtheta):
     """The change of R~(theta) u along (du, dtheta), all (..., 3): R~ du + d(R~ u)/d theta dtheta
     (a warped velocity, from the linear velocity du and the rotation rate dtheta)."""
