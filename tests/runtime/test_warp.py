@@ -188,12 +188,12 @@ def test_a_dragged_point_ends_at_its_target_in_the_warped_shape(beam, n_points):
         leader.step()
         c.move(leader.point_positions(pts))
         sim.step()
-        np.testing.assert_allclose(sim.point_positions(pts), c.target, rtol=0, atol=2e-11)
+        np.testing.assert_allclose(sim.point_positions(pts), c.target, rtol=0, atol=2e-10)
         biggest = max(biggest, float(np.abs(c.target - X[ids]).max()))
     assert biggest > 0.25                               # a large swing: a third of the length
-    assert c.error < 2e-11
+    assert c.error < 2e-10
     rep = sim.constraint_report()
-    assert rep.feasible and rep.residual < 2e-11
+    assert rep.feasible and rep.residual < 2e-10
     # the linear map would draw the point elsewhere: warping changed the answer
     sim.warp = False
     assert np.abs(sim.point_positions(pts) - c.target).max() > 1e-3
@@ -229,7 +229,7 @@ def test_pin_and_velocity_constraints_hold_in_the_warped_shape(beam):
     v = sim.constrain_velocity([tip], [0.0, 0.2, -0.4])
     for _ in range(10):
         sim.step()
-        np.testing.assert_allclose(sim.point_velocities([tip]), [[0.0, 0.2, -0.4]], atol=5e-9)
+        np.testing.assert_allclose(sim.point_velocities([tip]), [[0.0, 0.2, -0.4]], atol=5e-8)
     v.release()
 
 

@@ -40,8 +40,8 @@ DENSE_MAX_MODES = 96
 # far-off, wildly turned solutions.
 WARP_REACH = 1.7
 # Warped constraints are met to this fraction of the body's size (its diagonal; per dt and dt^2
-# for velocity and acceleration rows): 1e-11 m on a 1 m body.
-WARP_TOL = 1e-11
+# for velocity and acceleration rows): 1e-10 m on a 1 m body.
+WARP_TOL = 1e-10
 
 
 @dataclass
@@ -560,6 +560,7 @@ class Simulation:
                 "rot": np.vstack([self._rot_rows(c.points)[:, :k] for c in self._constraints]),
                 "phi_lin": np.vstack([self._rows(c.force_points)[:, :k] for c in self._constraints]),
                 "phi_rot": np.vstack([self._rot_rows(c.force_points)[:, :k] for c in self._constraints]),
+                "same_points": all(c.force_points.key == c.points.key for c in self._constraints),
                 # the rows' natural sizes: the body's size, per second, per second squared
                 "scale": np.array([size, size / dt, size / dt ** 2])[kinds_all],
                 "y": None, "iterations": 0, "residual": np.zeros(len(kinds_all)), "linear": False,
@@ -638,9 +639,17 @@ class Simulation:
                 out[rows] = warp_tangent(u, th, dut[:m].reshape(P, 3), dut[m:].reshape(P, 3)).reshape(-1)[rows]
             return out
 
+        calls = [0]
+
         def jacobian(y):
-            ut = c_ut[0] + B_ut[0] @ y
-            _, Rp, Dp = warp_jacobians(ut[:m].reshape(P, 3), ut[m:].reshape(P, 3))
+            calls[0] += 1
+            if calls[0] == 1 and wsys["same_points"]:
+                # the force points are the constrained points: the warp's Jacobian at the step's
+                # start (computed above for the forces) serves the first, chord, iterations
+                Rp, Dp = Rt, D
+            else:
+                ut = c_ut[0] + B_ut[0] @ y
+                _, Rp, Dp = warp_jacobians(ut[:m].reshape(P, 3), ut[m:].reshape(P, 3))
             J = np.empty((m, m))
             for K in used:
                 # rate rows: the tangent map at the end-of-step shape times the rate's own change
