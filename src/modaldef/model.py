@@ -150,6 +150,12 @@ class ModalModel:
 
         return assemble_mass(self.rest_positions, self.tets, self.tet_density, self.mass_rule)
 
+    def node_masses(self) -> np.ndarray:
+        """(n_nodes,) row sums of M: each node's share of a uniform acceleration's force [kg]
+        (any mass rule; rebuilt from the mesh: callers keep it)."""
+        e_x = np.tile([1.0, 0.0, 0.0], self.n_nodes)
+        return np.asarray(self.mass_matrix() @ e_x)[0::3]
+
     def render_matrix(self) -> sp.csr_matrix:
         """U (3 n_render_vertices, 3 n_nodes): render-vertex displacements from node displacements."""
         nv = self.n_render_vertices

@@ -143,8 +143,7 @@ class Body:
     def node_masses(self) -> np.ndarray:
         """(n_nodes,) row sums of the mass matrix (each node's share of a uniform acceleration), once."""
         if "node_mass" not in self.meta:
-            e_x = np.tile([1.0, 0.0, 0.0], self.model.n_nodes)
-            self.meta["node_mass"] = np.asarray(self.model.mass_matrix() @ e_x)[0::3]
+            self.meta["node_mass"] = self.model.node_masses()
         return self.meta["node_mass"]
 
     def node_motion(self, z: np.ndarray, zd: np.ndarray | None = None):
@@ -166,15 +165,12 @@ class Body:
 
     def warped_gravity(self, z: np.ndarray, acceleration: np.ndarray) -> np.ndarray:
         """(n_modes,) modal force of a uniform body-frame acceleration (3,) on the nodes' masses,
-        pulled back through the warp at z: W^T f_u + Th^T f_theta (runtime.warp.warp_pullback)."""
-        from ..runtime.warp import warp_pullback
+        pulled back through the warp at z (runtime.warp.warped_gravity)."""
+        from ..runtime.warp import warped_gravity
 
         k = self.n_modes
-        W = np.asarray(self.model.modes)[:, :k]
-        Th = np.asarray(self.model.mode_rotations)[:, :k]
-        f = self.node_masses()[:, None] * np.asarray(acceleration, float)[None, :]
-        f_u, f_th = warp_pullback((W @ z).reshape(-1, 3), (Th @ z).reshape(-1, 3), f)
-        return W.T @ f_u.reshape(-1) + Th.T @ f_th.reshape(-1)
+        return warped_gravity(np.asarray(self.model.modes)[:, :k], np.asarray(self.model.mode_rotations)[:, :k],
+                              self.node_masses(), z, acceleration)
 
     def with_warp(self, on: bool) -> "Body":
         """This body with modal warping on or off (the same points, indices and model)."""

@@ -28,7 +28,8 @@ from .constraints import (DEFAULT_RCOND, FEASIBLE_TOL, KINDS, Constraint, Constr
 from .forces import HeldForce, gravity_basis, modal_force, point_vectors
 from .oscillators import Transition, advance, advance_dense, rayleigh_gamma, transition
 from .points import Points, as_points
-from .warp import warp, warp_jacobians, warp_pullback, warp_render, warp_tangent, warped_targets
+from .warp import (warp, warp_jacobians, warp_pullback, warp_render, warp_tangent, warped_gravity,
+                   warped_targets)
 
 _ROWS_CACHE = 256         # modal rows kept per simulation (LRU)
 _TRANSITION_CACHE = 16    # transitions kept per simulation (dt, damping, scale, active modes)
@@ -432,10 +433,8 @@ class Simulation:
         g = np.zeros(self.n_modes)
         if self._gravity is not None:
             if self._warp:
-                m, z = self.model, self.state.x[0]
-                f = self._node_masses()[:, None] * self._gravity[None, :]
-                f_u, f_theta = warp_pullback((m.modes @ z).reshape(-1, 3), (m.mode_rotations @ z).reshape(-1, 3), f)
-                g += m.modes.T @ f_u.reshape(-1) + m.mode_rotations.T @ f_theta.reshape(-1)
+                m = self.model
+                g += warped_gravity(m.modes, m.mode_rotations, self._node_masses(), self.state.x[0], self._gravity)
             else:
                 g += self._gravity_basis @ self._gravity
         for h in self._held:
@@ -445,8 +444,7 @@ class Simulation:
     def _node_masses(self) -> np.ndarray:
         """(n_nodes,) row sums of M: each node's share of a uniform acceleration's force (any mass rule)."""
         if self._node_mass is None:
-            e_x = np.tile([1.0, 0.0, 0.0], self.model.n_nodes)
-            self._node_mass = np.asarray(self.model.mass_matrix() @ e_x)[0::3]
+            self._node_mass = self.model.node_masses()
         return self._node_mass
 
     def _release_load(self, handle: HeldForce) -> None:

@@ -144,6 +144,15 @@ def warp_pullback(u, theta, f):
     return f_u, f_theta
 
 
+def warped_gravity(modes: np.ndarray, rotations: np.ndarray, node_mass: np.ndarray, z: np.ndarray,
+                   acceleration: np.ndarray) -> np.ndarray:
+    """(k,) modal force of a uniform acceleration (3,) on the nodes' masses (n_nodes,), pulled
+    back through the warp at z (k,): W^T f_u + Theta^T f_theta; modes, rotations (3 n_nodes, k)."""
+    f = node_mass[:, None] * np.asarray(acceleration, float)[None, :]
+    f_u, f_theta = warp_pullback((modes @ z).reshape(-1, 3), (rotations @ z).reshape(-1, 3), f)
+    return modes.T @ f_u.reshape(-1) + rotations.T @ f_theta.reshape(-1)
+
+
 def warp_jacobians(u, theta):
     """(x, Rt, D) at k points, u, theta (k, 3): x (k, 3) = R~(theta) u, Rt (k, 3, 3) = R~(theta),
     D (k, 3, 3) = d(R~(theta) u)/d theta; the warped displacement moves by Rt du + D dtheta."""
