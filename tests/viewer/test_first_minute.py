@@ -9,7 +9,6 @@ MODALDEF_SKIP_BROWSER=1.
 """
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np

@@ -20,7 +20,6 @@ import warnings
 
 import numpy as np
 import psutil
-import pytest
 
 from modaldef.errors import ModaldefWarning
 from modaldef.viewer.controller import ViewerController
@@ -42,7 +41,6 @@ def _camera(viewer) -> bytes:
 
     ic = viewer.server.initial_camera
     pos, look = np.asarray(ic.position, float), np.asarray(ic.look_at, float)
-    f = (look - pos) / np.linalg.norm(look - pos)
     return _encode(M.ViewerCameraMessage(wxyz=(1.0, 0.0, 0.0, 0.0), position=tuple(pos), fov=math.radians(40),
                                          near=0.01, far=100.0, image_height=500, image_width=800,
                                          look_at=tuple(look), up_direction=(0.0, 0.0, 1.0)))

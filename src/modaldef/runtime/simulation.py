@@ -683,12 +683,15 @@ class Simulation:
             guess = wanted + (2.0 * corr - prev if prev is not None and prev.shape == corr.shape else corr)
             starts = (guess, last, wanted)
             wsys["corr"] = corr
-        goal = wanted
+        goal, now = wanted, None
         for frac in (1.0, 0.5, 0.25, 0.125, 0.0625):
             if frac < 1.0:
                 # Too far for one step (a jump of the targets) or out of reach: move towards the
                 # targets from where the rows are now, as far as a warped answer goes (reported
                 # as a miss; the next steps go on from there).
+                if now is None:              # where the rows are now (acceleration rows: as wanted)
+                    now = self._warped_values(wsys, np.stack([self._xk[0], self._xk[1], self._xk[1]]))
+                    now[kinds == 2] = wanted[kinds == 2]
                 goal = now + frac * (wanted - now)
             for start in starts:
                 y, r, it_s = warped_targets(values, jacobian, start, goal, scale, tol=WARP_TOL)
@@ -697,9 +700,6 @@ class Simulation:
                     break
             if good(y, r):
                 break
-            if frac == 1.0:                  # where the rows are now (acceleration rows: as wanted)
-                now = self._warped_values(wsys, np.stack([self._xk[0], self._xk[1], self._xk[1]]))
-                now[kinds == 2] = wanted[kinds == 2]
         wsys["iterations"] = it
         if not good(y, r):
             return None
