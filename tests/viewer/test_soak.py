@@ -194,22 +194,25 @@ def test_twenty_rough_clients_leave_the_server_serving_and_clean(blob_model):
 
         async def watch():
             async def keep_poking():
-                for _ in range(8):
+                for _ in range(16):
                     c.poke(hit, [0, 0, -1], 2.0)
                     await asyncio.sleep(0.25)
             poker = asyncio.create_task(keep_poking())
-            n = await _watch(viewer, url, 2.0)
+            n = await _watch(viewer, url, 4.0)
             await poker
             return n
 
+        # 4 s: right after the flood the server's event loop may still be draining the dropped
+        # clients' queues, and a new client's frames can stall for up to ~2 s (seen in 2 of 9 runs
+        # with a 2 s window: 100 kB received, the scene's initial state only); it must recover
         frames, received, simulated = asyncio.run(watch())
-        print(f"soak: afterwards, in 2 s, {frames} surface updates sent, {received / 1e3:.0f} kB received by a "
-              f"polite client; {simulated:.2f} s simulated in 1.4 s")
-        assert frames >= 20, frames                           # >= 10 frames/s in the soak's aftermath
+        print(f"soak: afterwards, in 4 s, {frames} surface updates sent, {received / 1e3:.0f} kB received by a "
+              f"polite client; {simulated:.2f} s simulated in 3.4 s")
+        assert frames >= 40, frames                           # >= 10 frames/s in the soak's aftermath
         # ... and they reached it: the vertex data (float32 positions) of a good part of them (on two
         # shared cores a busy moment delays delivery: a quarter is the bound, most runs get all)
         assert received >= 0.25 * frames * blob_model.n_render_vertices * 12, (received, frames)
-        assert simulated > 0.4, simulated                     # the clock runs for it
+        assert simulated > 1.0, simulated                     # the clock runs for it
         assert c.last_error is None
     finally:
         viewer.stop()
