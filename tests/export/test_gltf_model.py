@@ -51,7 +51,9 @@ def test_targets_are_the_render_basis(request, tmp_path, name, suffix):
 
 
 def test_normals_are_unit_and_outward(tmp_path, box):
-    g = Gltf(write_model_gltf(tmp_path / "box.glb", box))
+    path = write_model_gltf(tmp_path / "box.glb", box)
+    assert_valid(path)
+    g = Gltf(path)
     N = g.accessor(g.doc["meshes"][0]["primitives"][0]["attributes"]["NORMAL"]).astype(float)
     np.testing.assert_allclose(np.linalg.norm(N, axis=1), 1.0, atol=1e-6)
     out = box.render_vertices - box.render_vertices.mean(axis=0)  # a box is convex: every normal points out

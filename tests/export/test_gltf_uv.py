@@ -11,7 +11,7 @@ import modaldef
 from modaldef.export.gltf import write_model_gltf
 from modaldef.mesh.io import read_mesh
 
-from .conftest import validate
+from .conftest import assert_valid, validate
 from .gltf_read import Gltf
 
 F32 = 2.0 ** -24
@@ -74,5 +74,7 @@ def test_a_textured_model_keeps_and_exports_its_uvs(tmp_path, spot_path):
 
 def test_untextured_models_have_no_uvs(tmp_path, beam):
     assert beam.render_face_uv is None
-    g = Gltf(write_model_gltf(tmp_path / "b.glb", beam))
+    path = write_model_gltf(tmp_path / "b.glb", beam)
+    assert_valid(path)
+    g = Gltf(path)
     assert "TEXCOORD_0" not in g.doc["meshes"][0]["primitives"][0]["attributes"]

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from modaldef.cli.main import main
+from modaldef.runtime.scene import frame_rate
 
 from .conftest import SCENE
 
@@ -19,7 +20,7 @@ def test_point_cache_equals_npz_vertices(scene_outputs, ext):
     stage = Usd.Stage.Open(str(d / f"out.{ext}"))
     assert UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.z and UsdGeom.GetStageMetersPerUnit(stage) == 1.0
     fps = stage.GetTimeCodesPerSecond()
-    assert fps == pytest.approx(1 / np.median(np.diff(rec["time"])), rel=1e-12)
+    assert fps == pytest.approx(frame_rate(rec["time"]), rel=1e-12)
     names = [p.GetName() for p in stage.GetPrimAtPath("/World").GetChildren()]
     assert names == ["upper", "lower", "stalk", "ground_0"]
     for b, name in enumerate(names[:3]):

@@ -7,6 +7,7 @@ import pytest
 from modaldef.cli.main import main
 from modaldef.errors import ModaldefError, OptionError
 from modaldef.runtime import Scene
+from modaldef.runtime.scene import frame_rate
 
 GOOD = """
 dt = 0.001
@@ -71,6 +72,22 @@ def test_cli_writes_the_documented_arrays(tmp_path):
             assert d[key].shape == shape, key
         # free fall for 0.05 s from 0.2 m: z = 0.2 - g t^2 / 2
         assert np.isclose(d["body_positions"][-1, 0, 2], 0.2 - 0.5 * 9.81 * 0.05 ** 2, atol=1e-9)
+
+
+@pytest.mark.parametrize("dt,fps", [(1e-3, 60.0), (1e-3, 24.0), (1 / 240, 30.0), (0.01, 60.0)])
+def test_frames_keep_the_requested_rate(tmp_path, dt, fps):
+    # frame j sits at the step nearest to j / fps (every step when dt > 1 / fps): over 1 s the
+    # recording has fps + 1 frames (60 fps at dt 1 ms is not every 17 steps, 58.8 fps), and every
+    # file that states a rate states the one asked for
+    text = GOOD.replace("dt = 0.001", f"dt = {dt!r}").replace("duration = 0.05", "duration = 1.0")
+    sc = Scene.from_toml(_write(tmp_path, text))
+    t = sc.run(fps=fps)["time"]
+    rate = min(fps, 1.0 / dt)
+    assert len(t) == int(round(rate)) + 1 and t[-1] == pytest.approx(1.0)
+    if fps * dt < 1:
+        j = np.arange(len(t))
+        assert np.max(np.abs(t - j / fps)) <= 0.5 * dt + 1e-12
+    assert frame_rate(t) == pytest.approx(rate, rel=1e-9)
 
 
 def test_python_api_matches_the_file(tmp_path):

@@ -31,6 +31,7 @@ import numpy as np
 
 from ..errors import OptionError
 from ..fileio import atomic_write_bytes
+from ..runtime.scene import frame_rate
 
 FLOAT, UINT, USHORT = 5126, 5125, 5123
 ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
@@ -360,8 +361,7 @@ def scene_gltf(scene, rec: dict, sparse: str = "auto") -> GltfBuilder:
     children += _grounds(g, rec)
     root = g.root(children)
     g.doc["nodes"][root]["extras"] = {"modaldef": {"frames": int(len(times)), "bodies": body_extras,
-                                                   "fps": float(1.0 / np.median(np.diff(rec["time"])))
-                                                   if len(times) > 1 else None,
+                                                   "fps": frame_rate(rec["time"]),
                                                    "dt": float(scene.dt), "units": "m", "up_axis": "Z"}}
     if channels:
         g.doc["animations"] = [{"name": "simulation", "samplers": samplers, "channels": channels}]

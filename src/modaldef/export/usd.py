@@ -17,6 +17,7 @@ import numpy as np
 
 from ..errors import ModaldefError, OptionError
 from ..fileio import atomic_write
+from ..runtime.scene import frame_rate
 from .gltf import PALETTE
 
 USD_EXTENSIONS = (".usd", ".usda", ".usdc")
@@ -50,7 +51,7 @@ def scene_stage(scene, rec: dict, fps: float | None = None):
     times = np.asarray(rec["time"], float)
     spec = getattr(scene, "spec", None) or {}
     if fps is None:
-        fps = float(1.0 / np.median(np.diff(times))) if len(times) > 1 else float(spec.get("fps", 30.0))
+        fps = frame_rate(times) if len(times) > 1 else float(spec.get("fps", 30.0))
     stage = Usd.Stage.CreateInMemory()
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
     UsdGeom.SetStageMetersPerUnit(stage, 1.0)

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..errors import ModaldefError
 from ..fileio import atomic_savez
+from ..runtime.scene import frame_rate
 from ..viz.camera import frame_box
 
 PALETTE = np.array([[0.85, 0.42, 0.30], [0.30, 0.55, 0.85], [0.45, 0.75, 0.40], [0.90, 0.75, 0.30],
@@ -302,7 +303,7 @@ def write_video(path, rec: dict, spec: dict | None = None, progress: bool = Fals
     vid = (spec or {}).get("video", {})
     size = size or (int(vid.get("width", 960)) // 2 * 2, int(vid.get("height", 540)) // 2 * 2)
     t = rec["time"]
-    fps = float(1.0 / np.median(np.diff(t))) if len(t) > 1 else 30.0
+    fps = frame_rate(t) or 30.0
     camera = _camera(rec, spec or {})
     bar = None
     if progress:

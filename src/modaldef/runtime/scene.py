@@ -963,13 +963,17 @@ class Scene:
 
     def run(self, duration: float | None = None, fps: float | None = None, progress: bool = False,
             callback=None) -> dict:
-        """Step for `duration` [s] (default the scene's), recording a frame every 1/fps; returns the
-        arrays of the output file (see docs/scenes.md)."""
+        """Step for `duration` [s] (default the scene's), recording a frame at the step nearest to
+        every multiple of 1/fps (and the last step); returns the arrays of the output file (see
+        docs/scenes.md)."""
         duration = self.spec["duration"] if duration is None else float(duration)
         fps = self.spec["fps"] if fps is None else float(fps)
         dt = self.world.dt
         n_steps = int(round(duration / dt))
-        every = max(1, int(round(1.0 / (fps * dt))))
+        # frame j is recorded at the step nearest to j / fps (every step when dt > 1 / fps), so
+        # the frames keep the requested rate on average (within dt / 2 each) whatever dt is
+        per_frame = 1.0 / (fps * dt)
+        j, mark = 1, max(1, int(round(per_frame)))
         frames = [self.frame()]
         bar = None
         if progress:
@@ -983,10 +987,13 @@ class Scene:
                 self._advance(1)
                 if bar is not None:
                     bar.update(1)
-                if k % every == 0 or k == n_steps:
+                if k >= mark or k == n_steps:
                     frames.append(self.frame())
                     if callback is not None:
                         callback(self)
+                    while mark <= k:
+                        j += 1
+                        mark = int(round(j * per_frame))
         if bar is not None:
             bar.close()
         return self.recording(frames)
@@ -1005,6 +1012,16 @@ class Scene:
         out["ground_points"] = np.array([g.point for g in self.collision.grounds]).reshape(-1, 3)
         out["ground_normals"] = np.array([g.normal for g in self.collision.grounds]).reshape(-1, 3)
         return out
+
+
+def frame_rate(times) -> float | None:
+    """The mean frame rate [1/s] of a recording's frame times (F,): (F - 1) over the time they
+    span (frames sit at the steps nearest to multiples of 1/fps, so their spacing varies by up to
+    a step); None for a single frame."""
+    t = np.asarray(times, dtype=float)
+    if len(t) < 2 or not t[-1] > t[0]:
+        return None
+    return float((len(t) - 1) / (t[-1] - t[0]))
 
 
 def _on_path(path: np.ndarray, t: float) -> np.ndarray:
