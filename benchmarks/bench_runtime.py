@@ -35,7 +35,7 @@ QUICK = dict(spec="box:1,0.25,0.01:60,15,2", modes=40)
 CLAMP_X0 = [(-1.0, -1.0, -1.0, 1e-6, 2.0, 2.0)]
 DT = 1.0 / 60.0
 GOALS = dict(step_us=20.0, render_ratio=1.5, constrained_ms=0.5, implicit_speedup=100.0, warp_render_ratio=3.0,
-             warp_drag_ms=1.0)
+             warp_drag_ms=0.5)   # "well under a millisecond": half of one
 
 
 def median_time(fn, calls: int, repeats: int) -> float:
@@ -207,8 +207,10 @@ def run_warped(model, sim, t_render: float, far: np.ndarray, tip_load, repeats: 
     a warped step with the held load, and 8 dragged points met in the warped shape (the load
     released: under it this thin plate bends by 0.8 m, beyond modal warping's range)."""
     from modaldef.runtime import Points
+    from modaldef.runtime import warp as warp_module
 
     rows = []
+    compiled = warp_module.kernels() is not None
     sim.reset()
     sim.warp = True
     sim.step(30)                                   # bent by the held tip force, then scaled to turn
@@ -226,6 +228,15 @@ def run_warped(model, sim, t_render: float, far: np.ndarray, tip_load, repeats: 
     ratio = t_warp / t_lin
     rows.append((f"warped surface reconstruction ({model.n_render_vertices:,} vertices x {model.n_modes} modes, "
                  "u and theta in one float32 product, then R~(theta) u)", f"{t_warp * 1e6:.0f} us", "", None))
+    if compiled:                                   # the numpy maps in the same run (the fallback)
+        t_np, t_nb = [], []
+        for _ in range(repeats):
+            warp_module.KERNELS = "numpy"
+            t_np.append(median_time(sim.surface_positions, 10, 1))
+            warp_module.KERNELS = "numba"
+            t_nb.append(median_time(sim.surface_positions, 10, 1))
+        rows.append((f"  the same with the numpy maps (no numba; compiled in the same loop {np.median(t_nb) * 1e6:.0f} us)",
+                     f"{np.median(t_np) * 1e6:.0f} us", "", None))
     junk = np.ones(64 * 2 ** 20 // 8)
     cold_w, cold_l = [], []
     for _ in range(repeats):                       # caches flushed before each call, as a frame finds them
@@ -255,7 +266,10 @@ def run_warped(model, sim, t_render: float, far: np.ndarray, tip_load, repeats: 
     # (the warp's geometric stiffness under the constraint forces) and goes on as a linear drag
     # then, which would time the linear path
     times, worst, iters, met = [], 0.0, [], 0
-    for _ in range(repeats):
+    times_np = []
+    for rep in range(2 * repeats if compiled else repeats):
+        numpy_run = compiled and rep % 2 == 1        # interleaved: compiled, numpy, compiled, ...
+        warp_module.KERNELS = "numpy" if numpy_run or not compiled else "numba"
         sim.reset()
         start = sim.point_positions(pts)
         h = sim.drag(pts, start)
@@ -264,7 +278,11 @@ def run_warped(model, sim, t_render: float, far: np.ndarray, tip_load, repeats: 
         for k in range(1, 49):
             h.move(start + circle[k])
             sim.step()
-        times.append((time.perf_counter() - t0) / 48)
+        (times_np if numpy_run else times).append((time.perf_counter() - t0) / 48)
+        warp_module.KERNELS = "numba"
+        if numpy_run:
+            h.release()
+            continue
         for k in (48,):
             worst = max(worst, float(np.abs(sim.point_positions(pts) - (start + circle[k])).max()))
         iters.append(sim._system["warp"]["iterations"])
@@ -274,6 +292,9 @@ def run_warped(model, sim, t_render: float, far: np.ndarray, tip_load, repeats: 
     rows.append((f"8 dragged points, warped (48 steps of the 1 cm circle above from rest; met in {met}/{repeats} "
                  f"runs, miss at the end {worst:.0e} m, Newton iterations {int(np.median(iters))}): move + solve + step",
                  f"{t_con * 1e3:.3f} ms", f"< {GOALS['warp_drag_ms']} ms", t_con * 1e3 < GOALS["warp_drag_ms"]))
+    if times_np:
+        rows.append(("  the same with the numpy maps (no numba), runs interleaved with the compiled ones",
+                     f"{np.median(times_np) * 1e3:.3f} ms", "", None))
     sim.warp = False
     sim.hold_force(tip_load.points, tip_load.forces)
     return rows

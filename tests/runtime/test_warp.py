@@ -55,6 +55,53 @@ def test_float32_render_warp_matches_the_float64_map():
     assert err.max() < 1e-6
 
 
+@pytest.mark.parametrize("scale", [0.0, 1e-5, 9e-3, 0.011, 0.3, 1.0, 2.5])   # both sides of the series switches
+def test_compiled_kernels_are_the_numpy_maps(scale):
+    # runtime/_warp_kernels.py (numba) against the numpy reference, map by map, to round-off
+    from modaldef.runtime import warp as W
+
+    if W.kernels() is None:
+        pytest.skip("numba is not installed: only the numpy maps run")
+    k = 40
+    u, du, f = (RNG.normal(size=(k, 3)) for _ in range(3))
+    theta, dtheta = (RNG.normal(size=(k, 3)) * scale for _ in range(2))
+    pairs = [(W.warp(u, theta), W._warp_numpy(u, theta)),
+             (W.warp_tangent(u, theta, du, dtheta), W._warp_tangent_numpy(u, theta, du, dtheta))]
+    pairs += list(zip(W.warp_pullback(u, theta, f), W._warp_pullback_numpy(u, theta, f)))
+    pairs += list(zip(W.warp_jacobians(u, theta), W._warp_jacobians_numpy(u, theta)))
+    for got, want in pairs:
+        assert got.shape == want.shape
+        np.testing.assert_allclose(got, want, rtol=0, atol=4e-16 * max(1.0, float(np.abs(want).max())))
+    # leading axes are kept
+    assert W.warp(u.reshape(4, 10, 3), theta.reshape(4, 10, 3)).shape == (4, 10, 3)
+    n = 3000
+    ut = np.ascontiguousarray(np.concatenate([u.T.repeat(75, 1), theta.T.repeat(75, 1)]).astype(np.float32))
+    outs = [np.ones((n, 3), np.float32) for _ in range(2)]
+    W.warp_render(ut, outs[0], np.empty((6, n), np.float32))
+    W._warp_render_numpy(ut, outs[1], np.empty((6, n), np.float32))
+    np.testing.assert_allclose(outs[0], outs[1], rtol=0, atol=2e-6 * max(1.0, float(np.abs(outs[1]).max())))
+
+
+def test_a_warped_drag_is_the_same_with_either_kernels(beam, monkeypatch):
+    from modaldef.runtime import warp as W
+
+    if W.kernels() is None:
+        pytest.skip("numba is not installed: only the numpy maps run")
+    runs = []
+    for kind in ("numba", "numpy"):
+        monkeypatch.setattr(W, "KERNELS", kind)
+        sim = modaldef.Simulation(beam, dt=1e-3, warp=True)
+        tip = Points.nodes([_tip(beam)])
+        h = sim.drag(tip, sim.point_positions(tip))
+        for k in range(40):                     # up by 0.3 L and sideways: turned by ~0.5 rad
+            h.move(beam.rest_positions[tip.ids] + [0.0, 0.005 * k, 0.3 * np.sin(0.04 * k)])
+            sim.step()
+        assert not sim._system["warp"]["linear"] and sim.constraint_report().feasible   # met warped
+        runs.append((sim.modal_state()[0], sim.surface_positions().copy()))
+    np.testing.assert_allclose(runs[0][0], runs[1][0], rtol=0, atol=1e-12 * np.abs(runs[1][0]).max())
+    np.testing.assert_allclose(runs[0][1], runs[1][1], rtol=0, atol=1e-6)
+
+
 def test_a_twist_moves_points_on_arcs():
     # u = theta x r about the x axis (the twist of a cross-section): warped, |r| is kept exactly
     angle = np.linspace(-2.0, 2.0, 9)

@@ -696,12 +696,13 @@ class Simulation:
             for start in starts:
                 y, r, it_s = warped_targets(values, jacobian, start, goal, scale, tol=WARP_TOL)
                 it += it_s
-                if good(y, r):
+                ok = good(y, r)
+                if ok:
                     break
-            if good(y, r):
+            if ok:
                 break
         wsys["iterations"] = it
-        if not good(y, r):
+        if not ok:
             return None
         r = r + goal - wanted                                     # the miss of the wanted targets
         f = L_inv @ (y - base)

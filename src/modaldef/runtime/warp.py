@@ -31,6 +31,8 @@ leading axes).  Derivatives are analytic (tests check them against complex-step 
 """
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import scipy.sparse as sp
 
@@ -87,6 +89,97 @@ def _series_derivatives(x):
             (-1.0 / 120.0) * (1.0 - x / 21.0 * (1.0 - x / 48.0 * (1.0 - 2.0 * x / 165.0))))
 
 
+# ---- the point maps: compiled kernels where numba is there, numpy otherwise ---------------
+# "numba": runtime/_warp_kernels.py (one loop over points; compiled on first use and cached on
+# disk), falling back to "numpy" (the reference: tests compare the two) where numba is missing;
+# MODALDEF_KERNELS=numpy in the environment picks the numpy maps.
+KERNELS = os.environ.get("MODALDEF_KERNELS", "numba")
+_KERNEL_MODULE = []
+
+
+def kernels():
+    """The compiled kernel module in use, or None (numpy): KERNELS = "numpy" or numba missing."""
+    if KERNELS != "numba":
+        return None
+    if not _KERNEL_MODULE:
+        try:
+            from . import _warp_kernels as k
+        except ImportError:                      # numba not installed: the numpy maps
+            k = None
+        _KERNEL_MODULE.append(k)
+    return _KERNEL_MODULE[0]
+
+
+def _points(*arrays):
+    """(k, 3) float64 C-contiguous views of same-shaped (..., 3) arrays, or None when their
+    shapes differ (broadcasting: the numpy maps)."""
+    shape = arrays[0].shape
+    if shape[-1:] != (3,) or any(a.shape != shape for a in arrays[1:]):
+        return None
+    return [np.ascontiguousarray(a.reshape(-1, 3)) for a in arrays]
+
+
+def warp(u, theta):
+    """Warped displacements R~(theta) u: u, theta (..., 3) -> (..., 3)."""
+    u = np.asarray(u, dtype=float)
+    theta = np.asarray(theta, dtype=float)
+    K = kernels()
+    flat = None if K is None else _points(u, theta)
+    if flat is None:
+        return _warp_numpy(u, theta)
+    return K.warp(*flat, np.empty_like(flat[0])).reshape(u.shape)
+
+
+def warp_tangent(u, theta, du, dtheta):
+    """The change of R~(theta) u along (du, dtheta), all (..., 3): R~ du + d(R~ u)/d theta dtheta
+    (a warped velocity, from the linear velocity du and the rotation rate dtheta)."""
+    u, theta, du, dtheta = (np.asarray(v, dtype=float) for v in (u, theta, du, dtheta))
+    K = kernels()
+    flat = None if K is None else _points(u, theta, du, dtheta)
+    if flat is None:
+        return _warp_tangent_numpy(u, theta, du, dtheta)
+    return K.warp_tangent(*flat, np.empty_like(flat[0])).reshape(u.shape)
+
+
+def warp_pullback(u, theta, f):
+    """(f_u, f_theta), each (..., 3): a world force f (..., 3) at points with linear displacement
+    u and rotation theta, pulled back through the warp: f_u = R~^T f, f_theta = (d(R~ u)/d theta)^T f,
+    so f . dx = f_u . du + f_theta . dtheta (virtual work) and the modal force is W^T f_u + Theta^T f_theta."""
+    u, theta, f = (np.asarray(v, dtype=float) for v in (u, theta, f))
+    K = kernels()
+    flat = None if K is None else _points(u, theta, f)
+    if flat is None:
+        return _warp_pullback_numpy(u, theta, f)
+    f_u, f_theta = K.warp_pullback(*flat, np.empty_like(flat[0]), np.empty_like(flat[0]))
+    return f_u.reshape(u.shape), f_theta.reshape(u.shape)
+
+
+def warp_jacobians(u, theta):
+    """(x, Rt, D) at k points, u, theta (k, 3): x (k, 3) = R~(theta) u, Rt (k, 3, 3) = R~(theta),
+    D (k, 3, 3) = d(R~(theta) u)/d theta; the warped displacement moves by Rt du + D dtheta."""
+    u = np.asarray(u, dtype=float)
+    theta = np.asarray(theta, dtype=float)
+    K = kernels()
+    flat = None if K is None or u.ndim != 2 else _points(u, theta)
+    if flat is None:
+        return _warp_jacobians_numpy(u, theta)
+    k = len(flat[0])
+    return K.warp_jacobians(*flat, np.empty((k, 3)), np.empty((k, 3, 3)), np.empty((k, 3, 3)))
+
+
+def warp_render(ut: np.ndarray, out: np.ndarray, work: np.ndarray) -> np.ndarray:
+    """out (n, 3) float32 += R~(theta) u for the per-frame surface.
+
+    ut (6, n) float32: the rows u_x, u_y, u_z, theta_x, theta_y, theta_z (one matrix-vector
+    product with a component-major basis); work (6, n) float32 scratch.
+    Polynomial coefficients in t^2 (no trigonometry per vertex) up to |theta| = 1 rad, the
+    exact map beyond."""
+    K = kernels()
+    if K is None:
+        return _warp_render_numpy(ut, out, work)
+    return K.warp_render(ut, out, work)
+
+
 _I1, _I2 = np.array([1, 2, 0]), np.array([2, 0, 1])
 
 
@@ -99,7 +192,7 @@ def _dot(a, b):
     return np.einsum("...c,...c->...", a, b)
 
 
-def warp(u, theta):
+def _warp_numpy(u, theta):
     """Warped displacements R~(theta) u: u, theta (..., 3) -> (..., 3)."""
     u = np.asarray(u, dtype=float)
     theta = np.asarray(theta, dtype=float)
@@ -110,7 +203,7 @@ def warp(u, theta):
     return u + a[..., None] * _cross(theta, u) + b[..., None] * ttu
 
 
-def warp_tangent(u, theta, du, dtheta):
+def _warp_tangent_numpy(u, theta, du, dtheta):
     """The change of R~(theta) u along (du, dtheta), all (..., 3): R~ du + d(R~ u)/d theta dtheta
     (a warped velocity, from the linear velocity du and the rotation rate dtheta)."""
     u, theta, du, dtheta = (np.asarray(v, dtype=float) for v in (u, theta, du, dtheta))
@@ -127,7 +220,7 @@ def warp_tangent(u, theta, du, dtheta):
             + s_dot * (da * tu + db * ttu))
 
 
-def warp_pullback(u, theta, f):
+def _warp_pullback_numpy(u, theta, f):
     """(f_u, f_theta), each (..., 3): a world force f (..., 3) at points with linear displacement
     u and rotation theta, pulled back through the warp: f_u = R~^T f, f_theta = (d(R~ u)/d theta)^T f,
     so f . dx = f_u . du + f_theta . dtheta (virtual work) and the modal force is W^T f_u + Theta^T f_theta."""
@@ -153,7 +246,7 @@ def warped_gravity(modes: np.ndarray, rotations: np.ndarray, node_mass: np.ndarr
     return modes.T @ f_u.reshape(-1) + rotations.T @ f_theta.reshape(-1)
 
 
-def warp_jacobians(u, theta):
+def _warp_jacobians_numpy(u, theta):
     """(x, Rt, D) at k points, u, theta (k, 3): x (k, 3) = R~(theta) u, Rt (k, 3, 3) = R~(theta),
     D (k, 3, 3) = d(R~(theta) u)/d theta; the warped displacement moves by Rt du + D dtheta."""
     u = np.asarray(u, dtype=float)
@@ -293,7 +386,7 @@ def warped_targets(values, jacobian, y0, targets, scale, tol: float = 1e-12, max
 _RENDER_T2 = 1.0
 
 
-def warp_render(ut: np.ndarray, out: np.ndarray, work: np.ndarray) -> np.ndarray:
+def _warp_render_numpy(ut: np.ndarray, out: np.ndarray, work: np.ndarray) -> np.ndarray:
     """out (n, 3) float32 += R~(theta) u for the per-frame surface.
 
     ut (6, n) float32: the rows u_x, u_y, u_z, theta_x, theta_y, theta_z (one matrix-vector
@@ -344,6 +437,6 @@ def warp_render(ut: np.ndarray, out: np.ndarray, work: np.ndarray) -> np.ndarray
         far = np.flatnonzero(t2 > _RENDER_T2)
         u = ut[:3, far].T.astype(float)
         th = ut[3:, far].T.astype(float)
-        out[far] += (warp(u, th) - (s[far, None] * u + a[far, None] * _cross(th, u)
+        out[far] += (_warp_numpy(u, th) - (s[far, None] * u + a[far, None] * _cross(th, u)
                                     + d[far, None] * th)).astype(np.float32)
     return out
