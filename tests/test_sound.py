@@ -50,6 +50,28 @@ def test_a_struck_ball_rings_at_its_modes_and_decays_at_its_rate(ball):
     assert rms[1] / rms[0] == pytest.approx(np.exp(-3.0 * 0.5), rel=0.1)
 
 
+def test_the_compiled_sample_loop_is_the_numpy_loop(ball, monkeypatch):
+    # modaldef/_sound_kernels.py against the numpy reference loop: the same samples to round-off;
+    # drain() hands the samples over in pieces that add up to the whole
+    import modaldef.sound as S
+
+    if S._resonate() is None:
+        pytest.skip("numba is not installed: only the numpy loop runs")
+    runs = []
+    for kind in ("numba", "numpy"):
+        monkeypatch.setattr(S, "KERNELS", kind)
+        sc = Scene.from_models([ball], dt=1e-3, gravity=[0, 0, 0])
+        sc.enable_sound(listener=[0, 0, 1.0])
+        sc.apply_impulse(0, sc.surface_point(0, [0.1, 0.0, 0.0]), [[-0.5, 0.0, 0.0]])
+        sc.step(150)
+        first = sc.sound.drain()
+        sc.step(150)
+        runs.append(np.concatenate([first, sc.sound.drain()]))
+        assert len(sc.audio()) == 0                            # drained: nothing kept
+    assert len(runs[0]) == 13230 and np.abs(runs[1]).max() > 0
+    np.testing.assert_allclose(runs[0], runs[1], rtol=0, atol=1e-12 * np.abs(runs[1]).max())
+
+
 def test_inaudible_modes_are_silent(tmp_path):
     soft = modaldef.precompute("sphere:0.1:4", modes=6, young=1e3, density=1000)    # a few Hz
     sc = Scene.from_models([soft], dt=1e-3, gravity=[0, 0, 0])

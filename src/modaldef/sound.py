@@ -22,6 +22,7 @@ precomputed with more modes sounds richer.
 """
 from __future__ import annotations
 
+import os
 import wave
 from pathlib import Path
 
@@ -31,6 +32,23 @@ from .errors import OptionError
 from .runtime.oscillators import transition
 
 AUDIO_RATE = 44100
+# "numba": the per-sample loop compiled (modaldef/_sound_kernels.py), "numpy" the reference loop;
+# MODALDEF_KERNELS=numpy in the environment picks it (as for the warp's kernels).
+KERNELS = os.environ.get("MODALDEF_KERNELS", "numba")
+_KERNEL = []
+
+
+def _resonate():
+    """The compiled sample loop, or None (numpy: KERNELS = "numpy" or numba missing)."""
+    if KERNELS != "numba":
+        return None
+    if not _KERNEL:
+        try:
+            from ._sound_kernels import resonate
+        except ImportError:
+            resonate = None
+        _KERNEL.append(resonate)
+    return _KERNEL[0]
 AUDIBLE_HZ = (20.0, 20000.0)
 
 
@@ -116,6 +134,26 @@ class ModalSound:
         self.lam, self.gamma = lam, gamma
         self.gains = np.where(audible, float(gain) * np.asarray(gains, float), 0.0)
         self._sample_tr = transition(lam, gamma, 1.0 / self.rate)
+        # what feed() needs of the audible modes, sliced once
+        sel = np.flatnonzero(self.gains != 0)
+        st = self._sample_tr
+        self._sel = sel
+        self._audible = (lam[sel], gamma[sel], self.gains[sel], st.col_z[0][sel], st.col_z[1][sel],
+                         st.col_v[0][sel], st.col_v[1][sel], st.hold[0][sel], st.hold[1][sel])
+        self._offsets: dict = {}        # transitions from a step's start to its first sample, by offset
+
+    def _offset_transition(self, off: float):
+        """The audible modes' transition over `off` [s] (< 1 sample): the offsets of a run repeat
+        with the period of dt against the sample period, so they are kept (a few dozen at most)."""
+        key = round(off * self.rate * 2 ** 20)          # 2^-20 of a sample: far below any audible effect
+        got = self._offsets.get(key)
+        if got is None:
+            lam, gam = self._audible[:2]
+            got = transition(lam, gam, key / (self.rate * 2 ** 20))
+            if len(self._offsets) > 256:
+                self._offsets.clear()
+            self._offsets[key] = got
+        return got
 
     def feed(self, tr, x0: np.ndarray, x1: np.ndarray, t0: float, t1: float) -> None:
         """One physics step [t0, t1) of transition `tr` from the modal state x0 (2, n) to x1: the
@@ -124,29 +162,36 @@ class ModalSound:
         n = int(np.ceil((t1 - self._t_next) * self.rate - 1e-9))
         if n <= 0:
             return
-        sel = self.gains != 0
-        if not np.any(sel):
+        sel = self._sel
+        if not len(sel):
             self._samples.append(np.zeros(n))
             self._t_next += n / self.rate
             return
-        lam, gam = self.lam[sel], self.gamma[sel]
-        z, v = x0[0, sel].copy(), x0[1, sel] + j[sel]
-        gk, a = g[sel], self.gains[sel]
+        lam, gam, a, cz0, cz1, cv0, cv1, h0, h1 = self._audible
+        z, v = x0[0, sel], x0[1, sel] + j[sel]
+        gk = g[sel]
         off = self._t_next - t0                                   # to the first sample
-        if off > 0:
-            tr_off = transition(lam, gam, off)
+        if off * self.rate * 2 ** 20 >= 0.5:
+            tr_off = self._offset_transition(off)
             z, v = (tr_off.col_z[0] * z + tr_off.col_v[0] * v + tr_off.hold[0] * gk,
                     tr_off.col_z[1] * z + tr_off.col_v[1] * v + tr_off.hold[1] * gk)
-        st = self._sample_tr
-        cz0, cz1 = st.col_z[0][sel], st.col_z[1][sel]
-        cv0, cv1 = st.col_v[0][sel], st.col_v[1][sel]
-        h0, h1 = st.hold[0][sel], st.hold[1][sel]
         out = np.empty(n)
-        for k in range(n):
-            out[k] = a @ (gk - gam * v - lam * z)                 # p = sum a_k z''_k
-            z, v = cz0 * z + cv0 * v + h0 * gk, cz1 * z + cv1 * v + h1 * gk
+        kernel = _resonate()
+        if kernel is not None:
+            kernel(z, v, gk, a, lam, gam, cz0, cz1, cv0, cv1, h0, h1, out)
+        else:
+            for k in range(n):
+                out[k] = a @ (gk - gam * v - lam * z)             # p = sum a_k z''_k
+                z, v = cz0 * z + cv0 * v + h0 * gk, cz1 * z + cv1 * v + h1 * gk
         self._samples.append(out)
         self._t_next += n / self.rate
+
+    def drain(self) -> np.ndarray:
+        """(n,) the samples made since the last drain() (or the start), handed over and no
+        longer kept (a live player's way: memory stays flat); audio() then starts after them."""
+        out = self.audio()
+        self._samples = []
+        return out
 
     def audio(self) -> np.ndarray:
         """(n_samples,) the sound pressure at the listener so far [Pa], at `rate`."""
