@@ -1,9 +1,10 @@
 """What a new user sees in the first seconds of each shipped example scene, in a real browser.
 
-For every examples/*/scene.toml, opened in headless Chromium as `modaldef view` serves it: the
-clock waits for the page and starts near zero once it shows the scene; on the first frames every
-body is inside the view, and each body's visible pixels are drawn in its own colour (not washed
-out, not swallowed by the ground).  Screenshots go to tests/artifacts/viewer/first_<name>.png.
+For every examples/*/scene.toml, opened in headless Chromium as `modaldef view` serves it, and for
+`modaldef demo` (Spot the cow and a red ball): the clock waits for the page and starts near zero
+once it shows the scene; on the first frames every body is inside the view, and each body's
+visible pixels are drawn in its own colour (not washed out, not swallowed by the ground).
+Screenshots go to tests/artifacts/viewer/first_<name>.png (first_demo.png for the demo).
 Like tests/viewer/test_browser.py (whose helpers this reuses) it fails without Chromium unless
 MODALDEF_SKIP_BROWSER=1.
 """
@@ -47,13 +48,54 @@ def _visible_points(c, cam, b: int, n: int = 24) -> np.ndarray:
     return seen
 
 
+@pytest.fixture(scope="module")
+def demo_cache(tmp_path_factory):
+    """The demo's models, built once into a fresh cache folder (about a second)."""
+    from modaldef.cli import demo
+
+    cache = tmp_path_factory.mktemp("demo-cache")
+    demo.demo_models(cache)
+    return cache
+
+
 @pytest.mark.parametrize("path", EXAMPLES, ids=[p.parent.name for p in EXAMPLES])
 def test_first_frames_show_every_body_in_its_colour(browser, path):
     from modaldef.viewer.controller import ViewerController
-    from modaldef.viewer.server import Viewer, body_color
+    from modaldef.viewer.server import Viewer
 
     c = ViewerController.from_toml(path)
-    viewer = Viewer(c, port=0, fps=30, shadows=False).start()
+    first_frames(browser, Viewer(c, port=0, fps=30, shadows=False), path.parent.name)
+
+
+def test_the_demos_first_frames_show_spot_and_the_red_ball(browser, demo_cache):
+    """`modaldef demo` as its command serves it: Spot (cream) and the red ball both in view, in
+    their colours, the clock near zero."""
+    from modaldef.cli import demo
+    from modaldef.viewer.server import Viewer
+
+    c = demo.demo_controller(demo_cache)
+    assert [b.get("name") for b in c.scene.spec["body"]] == ["Spot", "ball"]
+    assert bool(c.scene.anchored[0]) and not bool(c.scene.anchored[1])
+    viewer = Viewer(c, port=0, fps=30, shadows=False, title="modaldef demo: Spot the cow", hint=demo.HINT)
+    spot, ball = first_frames(browser, viewer, "demo")
+    # Spot is shaded (her form shows: bright and dark sides), not washed out to white
+    grey = spot.mean(1)
+    assert len(grey) >= 10 and np.percentile(grey, 90) - np.percentile(grey, 10) > 30, grey
+    assert np.median(grey) < 240, np.median(grey)
+    # the ball is plainly red: red well above green and blue
+    r, g, b = np.median(ball, axis=0)
+    assert r > 150 and r - max(g, b) > 80, (r, g, b)
+
+
+def first_frames(browser, viewer, name: str) -> list[np.ndarray]:
+    """Open the viewer (not started yet) in a new page and check its first frames: the clock waits
+    for the page and starts near zero, every body is inside the view and drawn in its colour.
+    The screenshot goes to first_<name>.png; returns the RGB pixels (m_b, 3) sampled on each body
+    (seen from the camera, off its silhouette) in it."""
+    from modaldef.viewer.server import body_color
+
+    c = viewer.controller
+    viewer.start()
     page = browser.new_page(viewport=VIEWPORT)
     try:
         assert c.waiting and c.scene.time == 0.0           # nobody watching yet: the clock waits
@@ -83,25 +125,31 @@ def test_first_frames_show_every_body_in_its_colour(browser, path):
         # the bodies' colours where they are seen (software WebGL needs a few frames)
         want = [np.array(body_color(c.scene.spec["body"][b], b), float) for b in range(c.n_bodies)]
 
+        seen = []                                            # per body: the pixels sampled in the last look
+
         def coloured():
-            img = screenshot(page, f"first_{path.parent.name}.png")
+            img = screenshot(page, f"first_{name}.png")
             ok = []
+            seen.clear()
             for b, P in enumerate(pts):
                 if not len(P):
                     ok.append(True)                          # hidden behind another body
+                    seen.append(np.zeros((0, 3)))
                     continue
                 uv, _ = project(cam, P)
                 centre = uv.mean(0)
                 px = np.round(centre + 0.85 * (uv - centre)).astype(int)
                 px = px[(px[:, 0] >= 0) & (px[:, 0] < w) & (px[:, 1] >= 0) & (px[:, 1] < h)]
-                got = np.median(img[px[:, 1], px[:, 0]], axis=0)
+                seen.append(img[px[:, 1], px[:, 0]])
+                got = np.median(seen[-1], axis=0)
                 # hue: the colour's direction away from grey; shading scales it, the ground has none
                 a, g = got - got.mean(), want[b] - want[b].mean()
                 ok.append(bool(a @ g > 0.8 * np.linalg.norm(a) * np.linalg.norm(g) and np.linalg.norm(a) > 0.3 *
                                np.linalg.norm(g)))
             return all(ok) or None
 
-        assert wait_for(coloured, timeout=20, step=0.5), f"a body is not drawn in its colour ({path.parent.name})"
+        assert wait_for(coloured, timeout=20, step=0.5), f"a body is not drawn in its colour ({name})"
+        return seen
     finally:
         page.close()
         viewer.stop()
@@ -138,4 +186,31 @@ def test_a_y_up_mesh_shows_upright(browser, tmp_path):
         screenshot(page, "first_y_up_post.png")
     finally:
         page.close()
+        viewer.stop()
+
+
+def test_a_page_after_every_page_left_starts_the_scene_over(browser):
+    """The last page closes: the clock waits (the state stays); the next page that opens sees the
+    scene from its start, not where it was left."""
+    from modaldef.viewer.controller import ViewerController
+    from modaldef.viewer.server import Viewer
+
+    c = ViewerController.from_toml(EXAMPLES[0])
+    viewer = Viewer(c, port=0, fps=30, shadows=False).start()
+    try:
+        page = browser.new_page(viewport=VIEWPORT)
+        page.goto(viewer.url, timeout=30_000)
+        assert wait_for(lambda: not c.waiting, timeout=30, step=0.05), "the page never showed the scene"
+        assert wait_for(lambda: c.sim_time > 0.3, timeout=20)
+        page.close()
+        assert wait_for(lambda: c.waiting, timeout=10, step=0.05), "the server never saw the page leave"
+        t_left, gen = c.sim_time, c.generation
+        assert t_left > 0.3
+        page = browser.new_page(viewport=VIEWPORT)
+        page.goto(viewer.url, timeout=30_000)
+        assert wait_for(lambda: not c.waiting, timeout=30, step=0.05), "the new page never showed the scene"
+        c.set_paused(True)
+        assert c.generation == gen + 1 and c.sim_time < 0.6, (c.sim_time, t_left)   # from the start
+        page.close()
+    finally:
         viewer.stop()
