@@ -166,7 +166,8 @@ class ViewerController:
     """
 
     def __init__(self, build, source: str = "scene", max_lag: float = 0.05, gravity_on: bool = True,
-                 drag_mode: str | None = None, duration: float | None = None, warp: bool | None = None):
+                 drag_mode: str | None = None, duration: float | None = None, warp: bool | None = None,
+                 sound: bool = False):
         if not callable(build):
             raise TypeError("build must be a callable returning a Scene")
         self._build = build
@@ -209,6 +210,8 @@ class ViewerController:
         self.events: list[str] = []
         self.last_error: str | None = None
         self.gravity_on = bool(gravity_on)
+        self.sound_on = bool(sound)            # synthesize the modes' sound (live viewer: set_sound)
+        self.volume = 0.5
         self._install(build())
         if drag_mode is None:
             drag_mode = "constraint" if bool(np.all(self.scene.anchored)) else "spring"
@@ -282,6 +285,7 @@ class ViewerController:
         self._omega1 = [math.sqrt(max(float(b.eigenvalues[0]), 1e-12)) if b.n_modes else 0.0
                         for b in scene.bodies.bodies]
         self._apply_params(scene)
+        self._attach_sound(scene)
         if not self.gravity_on:
             scene.set_gravity(np.zeros(3))
         self.explore = False
@@ -787,6 +791,39 @@ class ViewerController:
         """Record that a frame went out and took `seconds` to build and send."""
         self.stats.add_frame(seconds)
 
+    # ---- sound ---------------------------------------------------------------------------
+    def _attach_sound(self, scene) -> None:
+        from .audio import LIVE_RATE
+
+        if self.sound_on and scene.sound is None:
+            scene.enable_sound(rate=LIVE_RATE)
+        elif not self.sound_on:
+            scene.sound = None
+
+    def set_sound(self, on: bool) -> None:
+        """Synthesize the bodies' sound from now on (on), or stop (off: nothing is computed)."""
+        with self.lock:
+            self.sound_on = bool(on)
+            self._attach_sound(self.scene)
+
+    def set_volume(self, volume: float) -> None:
+        """The live sound's volume, 0 (silent) .. 1 (the loudest sound so far at 90 % of full scale)."""
+        if not (0.0 <= volume <= 1.0):
+            raise OptionError(f"volume must be in 0..1, got {volume}")
+        with self.lock:
+            self.volume = float(volume)
+
+    def take_audio(self) -> tuple[int, np.ndarray]:
+        """(rate [Hz], samples (n,) [Pa]): the sound made since the last call, handed over (the
+        scene keeps none of it); no samples when sound is off."""
+        with self.lock:
+            snd = self.scene.sound
+            if snd is None:
+                from .audio import LIVE_RATE
+
+                return LIVE_RATE, np.zeros(0)
+            return snd.rate, snd.drain()
+
     # ---- transport and parameters ------------------------------------------------------
     def set_paused(self, paused: bool) -> None:
         """Pause or resume the simulation clock (grabs stay; they act again on resume)."""
@@ -1021,5 +1058,6 @@ class ViewerController:
                 "contacts": int(s.contact_count), "steps_per_s": st.steps_per_s,
                 "real_time_factor": st.real_time_factor, "frames_per_s": st.frames_per_s, "frame_ms": st.frame_ms,
                 "kinetic": kin, "elastic": ela, "potential": pot, "energy": kin + ela + pot,
+                "sound": self.sound_on, "volume": self.volume,
                 "error": self.last_error,
             }

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..errors import ModaldefWarning
 from ..viz.camera import frame_box
+from .audio import PAGE_JS
 from .controller import CLICK_TOOLS, DRAG_MODES, PIN_MODIFIER, YIELD, ViewerController
 from .drawing import colormap, coloured_mesh_glb, tet_edges
 from .serving import ViserApp
@@ -106,7 +107,8 @@ class Viewer(ViserApp):
 
     def __init__(self, controller: ViewerController, *, host: str = "127.0.0.1", port: int = 8080,
                  fps: float = 60.0, title: str | None = None, shadows: bool = True, environment: bool = False,
-                 grid: bool = True, wait_for_viewer: bool = True, follow: bool = True, hint: str | None = None):
+                 grid: bool = True, wait_for_viewer: bool = True, follow: bool = True, hint: str | None = None,
+                 sound: bool = True):
         self._init_serving(host, port, fps)
         if not isinstance(controller, ViewerController):
             raise TypeError("Viewer needs a ViewerController (ViewerController.from_model(model) for a model)")
@@ -137,6 +139,11 @@ class Viewer(ViserApp):
         self._clients: dict = {}          # client id -> {"since": connect time, "ready": shows the scene}
         self._clients_lock = threading.Lock()
         self.camera_moves = 0             # times the camera was moved to keep the bodies in view
+        # live sound (viewer/audio.py): synthesized here, streamed to each page, played by WebAudio
+        self.sound = bool(sound)
+        self.audio_chunks_sent = 0
+        if self.sound:
+            controller.set_sound(True)
 
     thread_prefix = "modaldef"
 
@@ -152,6 +159,8 @@ class Viewer(ViserApp):
         def _(client) -> None:
             with self._clients_lock:
                 self._clients[client.client_id] = {"since": time.monotonic(), "ready": False}
+            if self.sound:
+                self._send_js(client, PAGE_JS)                  # the page's player (viewer/audio.py)
 
         @self.server.on_client_disconnect
         def _(client) -> None:
@@ -185,6 +194,40 @@ class Viewer(ViserApp):
         if started and self.wait_for_viewer:
             self.controller.connected(len(ready))
         return ready
+
+    # ---- sound -------------------------------------------------------------------------
+    @staticmethod
+    def _send_js(client, source: str) -> None:
+        """Run `source` in one page (viser's RunJavascriptMessage, sent to that page only: the
+        server keeps no copy of per-page messages)."""
+        from viser import _messages as messages            # viser 1.1.1 (pinned)
+
+        client._websock_connection.queue_message(messages.RunJavascriptMessage(source=source))
+
+    def _audio_loop(self) -> None:
+        """Every CHUNK_SECONDS: the sound synthesized since the last chunk, levelled and sent to
+        the pages that show the scene (none while sound is off or nobody watches)."""
+        from .audio import CHUNK_SECONDS, Leveler, chunk_call
+
+        level, seq = Leveler(), 0
+        while not self._stop.wait(CHUNK_SECONDS):
+            try:
+                rate, x = self.controller.take_audio()
+                if not len(x) or not self.controller.sound_on:
+                    continue
+                clients = self._ready_clients()
+                if not clients:
+                    continue
+                js = chunk_call(seq, rate, level(x, self.controller.volume))
+                seq += 1
+                for client in clients:
+                    self._send_js(client, js)
+                self.audio_chunks_sent += 1
+            except Exception as exc:  # a failing chunk must not end the sound for good
+                if self._stop.is_set() or self.server is None:
+                    return
+                warnings.warn(f"live sound failed: {type(exc).__name__}: {exc}", ModaldefWarning)
+                self._stop.wait(0.5)
 
     # ---- loops -------------------------------------------------------------------------
     def _sim_loop(self) -> None:
@@ -465,6 +508,13 @@ class Viewer(ViserApp):
                 h["warp"] = g.add_checkbox("Modal warping", c.warping,
                                            hint="every body: the modes turn with the body's local rotation, so "
                                                 "bent and twisted shapes keep their length (off: linear modes)")
+        if self.sound:
+            with g.add_folder("Sound"):
+                h["sound"] = g.add_checkbox("Sound", c.sound_on,
+                                            hint="the modes' ring, synthesized live; it starts at your first click "
+                                                 "(browsers play sound only after one)")
+                h["volume"] = g.add_slider("Volume", 0.0, 1.0, 0.05, c.volume,
+                                           hint="1: the loudest sound so far at 90 % of full scale")
         with g.add_folder("Display"):
             h["surface"] = g.add_checkbox("Render surface", True)
             h["tets"] = g.add_checkbox("Tet mesh", False, hint="the simulation mesh (and fixed nodes)")
@@ -502,6 +552,9 @@ class Viewer(ViserApp):
         else:
             h["alpha_k"].on_update(lambda e: c.set_damping(max(0.0, h["alpha_k"].value), c.damping[1]))
             h["alpha_m"].on_update(lambda e: c.set_damping(c.damping[0], max(0.0, h["alpha_m"].value)))
+        if "sound" in h:
+            h["sound"].on_update(lambda e: c.set_sound(bool(h["sound"].value)))
+            h["volume"].on_update(lambda e: c.set_volume(min(1.0, max(0.0, float(h["volume"].value)))))
         h["surface"].on_update(lambda e: c.set_display(surface=h["surface"].value))
         h["tets"].on_update(lambda e: c.set_display(tets=h["tets"].value))
         h["colour"].on_update(lambda e: c.set_display(color_by_displacement=h["colour"].value))

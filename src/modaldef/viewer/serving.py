@@ -118,7 +118,10 @@ class ViserApp:
             self.server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
         self._build()
         self._stop.clear()
-        for name, target in (("sim", self._sim_loop), ("frames", self._frame_loop)):
+        loops = [("sim", self._sim_loop), ("frames", self._frame_loop)]
+        if getattr(self, "sound", False):
+            loops.append(("audio", self._audio_loop))
+        for name, target in loops:
             t = threading.Thread(target=target, name=f"{self.thread_prefix}-{name}", daemon=True)
             t.start()
             self._threads.append(t)
