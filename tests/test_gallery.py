@@ -252,3 +252,30 @@ def test_spot_ships_with_its_provenance():
                                  axis=1) @ [s.n_vertices, 1])
     assert s.n_vertices == 2930 and set(counts[counts > 0]) == {2}          # watertight: every edge twice
     assert s.vertices[:, 2].min() == pytest.approx(0, abs=1e-12) and s.vertices[:, 2].max() == pytest.approx(HEIGHT)
+
+
+def test_readme_table_is_the_committed_figures():
+    """The README's gallery block is exactly what the generator writes from the committed
+    docs/gallery/*.json (so it was generated, not typed, and has not drifted from them); every
+    example has its figures and picture committed; every committed picture is at most 200 kB, a
+    PNG, and shown by the table (none stale, none missing)."""
+    import re
+    from pathlib import Path
+
+    from modaldef.gallery.table import BEGIN, END, table
+
+    root = Path(__file__).resolve().parent.parent
+    folder = root / "docs" / "gallery"
+    text = (root / "README.md").read_text(encoding="utf-8")
+    assert text.count(BEGIN) == 1 and text.count(END) == 1
+    block = text.split(BEGIN, 1)[1].split(END, 1)[0]
+    assert block == "\n" + table(folder, "docs/gallery/") + "\n", \
+        "README gallery table is stale: run `python -m modaldef.gallery.table docs/gallery README.md`"
+    assert sorted(p.stem for p in folder.glob("*.json")) == sorted(NAMES)
+    pngs = sorted(folder.glob("*.png"))
+    assert sorted(p.stem for p in pngs) == sorted(NAMES)
+    shown = re.findall(r'<img src="docs/gallery/([^"]+)"', block)
+    assert sorted(shown) == sorted(p.name for p in pngs) and len(shown) == len(set(shown))
+    for p in pngs:
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", p.name
+        assert p.stat().st_size <= 200_000, f"{p.name}: {p.stat().st_size} bytes"
