@@ -279,3 +279,34 @@ def test_readme_table_is_the_committed_figures():
     for p in pngs:
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", p.name
         assert p.stat().st_size <= 200_000, f"{p.name}: {p.stat().st_size} bytes"
+
+
+def test_gallery_view_command_serves_the_example(monkeypatch, capsys):
+    """`modaldef gallery dodo --view --quick` (the command, not only its scene) builds the example,
+    serves its bodies and a page at the printed URL, and stops after --duration."""
+    import urllib.request
+
+    from modaldef.viewer import server
+
+    seen = {}
+    start = server.Viewer.start
+
+    def start_and_look(self):
+        start(self)
+        seen["bodies"] = self.controller.n_bodies
+        seen["served_vertices"] = [len(m.vertices) for m in self.meshes]
+        seen["scene_vertices"] = [len(self.controller.vertices(b)) for b in range(self.controller.n_bodies)]
+        with urllib.request.urlopen(self.url, timeout=10) as page:
+            seen["status"], seen["page"] = page.status, page.read()
+        seen["url"] = self.url
+        return self
+
+    monkeypatch.setattr(server.Viewer, "start", start_and_look)
+    assert main(["gallery", "dodo", "--view", "--quick", "--port", "0", "--duration", "0.2"]) == 0
+    out, err = capsys.readouterr()
+    # the dodo and the ball thrown at it, each at its own quick model's render vertices
+    expected = [b["model"].n_render_vertices for b in example("dodo").view_scene(True)["body"]]
+    assert seen["bodies"] == 2 and seen["served_vertices"] == seen["scene_vertices"] == expected
+    assert seen["status"] == 200 and b"<html" in seen["page"].lower()
+    assert f"open {seen['url']}" in out and "stopped" in out
+    assert "building the dodo example" in err and "Traceback" not in err
