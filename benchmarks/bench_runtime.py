@@ -285,8 +285,8 @@ def run_warped(model, sim, t_render: float, far: np.ndarray, tip_load, repeats: 
             continue
         for k in (48,):
             worst = max(worst, float(np.abs(sim.point_positions(pts) - (start + circle[k])).max()))
-        iters.append(sim._system["warp"]["iterations"])
-        met += bool(sim.constraint_report().feasible and not sim._system["warp"]["linear"])
+        iters.append(sim._stage.warp_info["iterations"])
+        met += bool(sim.constraint_report().feasible and not sim._stage.warp_info["linear"])
         h.release()
     t_con = float(np.median(times))
     rows.append((f"8 dragged points, warped (48 steps of the 1 cm circle above from rest; met in {met}/{repeats} "

@@ -188,7 +188,7 @@ def test_points_map_to_the_embedding(beam_model):
 
 def test_per_mode_and_dense_steppers_agree(beam_model, monkeypatch):
     # Models with many modes step mode by mode; small ones with one dense product: same physics.
-    import modaldef.runtime.simulation as simulation
+    import modaldef.runtime.modal as modal
 
     def run():
         sim = modaldef.Simulation(beam_model, 1 / 60)
@@ -202,6 +202,6 @@ def test_per_mode_and_dense_steppers_agree(beam_model, monkeypatch):
         return np.concatenate(sim.modal_state())
 
     dense = run()
-    monkeypatch.setattr(simulation, "DENSE_MAX_MODES", 0)
+    monkeypatch.setattr(modal, "DENSE_MAX_MODES", 0)
     per_mode = run()
     assert np.abs(dense - per_mode).max() <= 1e-12 * np.abs(dense).max()

@@ -96,7 +96,7 @@ def test_a_warped_drag_is_the_same_with_either_kernels(beam, monkeypatch):
         for k in range(40):                     # up by 0.3 L and sideways: turned by ~0.5 rad
             h.move(beam.rest_positions[tip.ids] + [0.0, 0.005 * k, 0.3 * np.sin(0.04 * k)])
             sim.step()
-        assert not sim._system["warp"]["linear"] and sim.constraint_report().feasible   # met warped
+        assert not sim._stage.warp_info["linear"] and sim.constraint_report().feasible   # met warped
         runs.append((sim.modal_state()[0], sim.surface_positions().copy()))
     np.testing.assert_allclose(runs[0][0], runs[1][0], rtol=0, atol=1e-12 * np.abs(runs[1][0]).max())
     np.testing.assert_allclose(runs[0][1], runs[1][1], rtol=0, atol=1e-6)

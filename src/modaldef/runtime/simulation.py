@@ -23,27 +23,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import OptionError
-from .constraints import (DEFAULT_RCOND, FEASIBLE_TOL, KINDS, Constraint, ConstraintFactor,
-                          ConstraintReport, factor_constraints, row_weight)
+from .constraints import Constraint, ConstraintReport
 from .forces import HeldForce, gravity_basis, modal_force, point_vectors
-from .oscillators import Transition, advance, advance_dense, rayleigh_gamma, transition
+from .modal import ModalStage
+from .oscillators import Transition
 from .points import Points, as_points
-from .warp import (warp, warp_jacobians, warp_pullback, warp_render, warp_tangent, warped_gravity,
-                   warped_targets)
+from .warp import warp, warp_pullback, warp_render, warp_tangent, warped_gravity
 
 _ROWS_CACHE = 256         # modal rows kept per simulation (LRU)
-_TRANSITION_CACHE = 16    # transitions kept per simulation (dt, damping, scale, active modes)
-# Up to this many modes a step is one dense (2n x 2n) matrix-vector product (fewer calls than the
-# per-mode form, which takes over for larger models where the dense map would cost O(n^2)).
-DENSE_MAX_MODES = 96
-# A warped position constraint is taken only with each point's linear displacement y within
-# WARP_REACH |d| of its target displacement d (rotations up to 2 rad); the warped map also has
-# far-off, wildly turned solutions.
-WARP_REACH = 1.7
-# Warped constraints are met to this fraction of the body's size (its diagonal; per dt and dt^2
-# for velocity and acceleration rows): 1e-10 m on a 1 m body.
-WARP_TOL = 1e-10
-
 
 @dataclass
 class ModalState:
@@ -119,7 +106,8 @@ class Simulation:
         self._scale = 1.0
         self._k = n
         self.state = ModalState(np.zeros((2, n)))
-        self.constraint_rcond = DEFAULT_RCOND
+        size = float(np.linalg.norm(np.ptp(model.rest_positions, axis=0))) or 1.0
+        self._stage = ModalStage(n, size)        # transitions and constraints (runtime/modal.py)
         # Loads: held (gravity + held forces, constant between changes) and one-step ones.
         self._g_held = np.zeros(n)
         self._held_nonzero = False
@@ -129,13 +117,8 @@ class Simulation:
         self._g_once = np.zeros(n)
         self._j_once = np.zeros(n)
         self._once = False
-        # Constraints: the handles, and the stacked, factored system (rebuilt when they change).
-        self._constraints: list[Constraint] = []
-        self._system: dict | None = None
-        self._solved = False
         # Caches.
         self._rows_cache: OrderedDict = OrderedDict()
-        self._tr_cache: OrderedDict = OrderedDict()
         # Per-step buffers, and lazily built output buffers.
         self._g = np.zeros(n)
         self._render_basis: np.ndarray | None = None
@@ -153,7 +136,16 @@ class Simulation:
 
     def __repr__(self) -> str:
         return (f"Simulation({self._k}/{self.n_modes} modes, dt={self._dt:g} s, t={self.state.time:g} s, "
-                f"{len(self._constraints)} constraints, {len(self._held)} held forces)")
+                f"{len(self._stage.constraints)} constraints, {len(self._held)} held forces)")
+
+    @property
+    def constraint_rcond(self) -> float:
+        """Truncation of the constraint pseudoinverse, relative to its largest singular value."""
+        return self._stage.rcond
+
+    @constraint_rcond.setter
+    def constraint_rcond(self, value) -> None:
+        self._stage.rcond = float(value)
 
     # ==== parameters =========================================================================
     @property
@@ -223,8 +215,8 @@ class Simulation:
         if not isinstance(value, (bool, np.bool_)):
             raise OptionError(f"warp must be True or False, got {value!r}")
         self._warp = bool(value)
-        self._system = None
-        self._solved = False
+        self._stage.warp = self._warp
+        self._stage.changed()
         self._loads_changed()
 
     @property
@@ -243,20 +235,10 @@ class Simulation:
         return self._tr
 
     def _configure(self) -> None:
-        """Pick the transition for the current parameters (cached) and the views on the active modes."""
+        """Pick the transition for the current parameters (the stage keeps them) and the views on
+        the active modes."""
         k, n = self._k, self.n_modes
-        key = (self._dt, self._damping, self._scale, k)
-        cached = self._tr_cache.get(key)
-        if cached is None:
-            lam = self._scale * self._lam0[:k]
-            tr = transition(lam, rayleigh_gamma(lam, self._damping), self._dt)
-            cached = (tr, tr.block(n) if n <= DENSE_MAX_MODES else None)
-            self._tr_cache[key] = cached
-            if len(self._tr_cache) > _TRANSITION_CACHE:
-                self._tr_cache.popitem(last=False)
-        else:
-            self._tr_cache.move_to_end(key)
-        self._tr, self._block = cached
+        self._tr = self._stage.configure(self._lam0, self._dt, self._damping, self._scale, k)
         self._xk = self.state.x[:, :k]
         self._work = np.empty((2, 2, k))
         self._drive = np.zeros((2, n))
@@ -265,7 +247,6 @@ class Simulation:
         self._work_f = np.empty(2 * n)
         self._gk_held = self._g_held[:k]
         self._drive_fresh, self._drive_of = False, None
-        self._system = None
         if self._sound is not None:                   # retune the sound to the modes in use
             self._sound.set_modes(self._tr.lam, self._tr.gamma, self._sound_gains[:k], self._sound_gain)
 
@@ -280,11 +261,11 @@ class Simulation:
         done = 0
         while done < n:
             sound = self._sound
-            reps = 1 if (self._once or self._constraints or sound is not None or self._warp_loads) else n - done
+            reps = 1 if (self._once or self._stage.constraints or sound is not None or self._warp_loads) else n - done
             if sound is not None:
                 x0, t0 = self._xk.copy(), self.state.time
             g = self._gather_forces()
-            g = self._constraint_forces(g)
+            g = self._stage.forces(self._xk, g)          # constraint forces (exact discrete form)
             self._oscillate(g, reps)
             self._bookkeep(reps)
             if sound is not None:
@@ -296,7 +277,7 @@ class Simulation:
         self.state.x[:] = 0.0
         self.state.time = 0.0
         self._clear_once()
-        self._solved = False
+        self._stage.solved = False
 
     def snapshot(self) -> Snapshot:
         """A copy of the modal state (time, z, z'), e.g. to back up to a time of contact."""
@@ -329,7 +310,7 @@ class Simulation:
         self.state.x[:] = 0.0
         self.state.x[0, :self._k] = vals[0]
         self.state.x[1, :self._k] = vals[1]
-        self._solved = False
+        self._stage.solved = False
 
     # ==== forces =============================================================================
     def _rows(self, points: Points) -> np.ndarray:
@@ -484,11 +465,11 @@ class Simulation:
     @property
     def constraints(self) -> tuple[Constraint, ...]:
         """The active constraints."""
-        return tuple(self._constraints)
+        return tuple(self._stage.constraints)
 
     def release_all(self) -> None:
         """Release every constraint."""
-        for c in list(self._constraints):
+        for c in list(self._stage.constraints):
             c.release()
 
     def _add_constraint(self, kind, points: Points, force_points, target) -> Constraint:
@@ -496,251 +477,31 @@ class Simulation:
         points.check(self.model)
         phi.check(self.model)
         c = Constraint(self, kind, points, phi, target)
-        c._rest = points.rest_positions(self.model) if kind == "position" else None
-        self._constraints.append(c)
-        self._system = None
+        rest = points.rest_positions(self.model).reshape(-1) if kind == "position" else None
+        self._stage.add(c, self._rows(points), self._rows(phi), self._rot_rows(points), self._rot_rows(phi), rest)
         return c
 
     def _move_constraint(self, c: Constraint, target) -> None:
         if not c.active:
             raise OptionError("this constraint was released; create a new one")
         c._target = np.array(point_vectors(target, len(c.points), "targets"), dtype=float)
-        if self._system is not None:
-            s = self._system
-            rows = s["row_slices"][id(c)]
-            s["target_w"][rows] = self._weighted_target(c)
+        self._stage.retarget(c)
 
     def _release_constraint(self, c: Constraint) -> None:
         c.active = False
-        self._constraints = [o for o in self._constraints if o is not c]
-        self._system = None
-        self._solved = False
-
-    def _weighted_target(self, c: Constraint) -> np.ndarray:
-        t = c._target if c._rest is None else c._target - c._rest
-        return row_weight(c.kind, self._dt) * t.reshape(-1)
-
-    def _build_system(self) -> dict:
-        """Stack and factor the active constraints for the current transition."""
-        k = self._k
-        psi, phi, kinds, row_slices, force_slices, targets = [], [], [], {}, {}, []
-        r0 = f0 = 0
-        for c in self._constraints:
-            rp = self._rows(c.points)[:, :k]
-            rf = self._rows(c.force_points)[:, :k]
-            psi.append(rp)
-            phi.append(rf)
-            kinds.append(np.full(rp.shape[0], KINDS.index(c.kind)))
-            row_slices[id(c)] = slice(r0, r0 + rp.shape[0])
-            force_slices[id(c)] = slice(f0, f0 + rf.shape[0])
-            targets.append(self._weighted_target(c))
-            r0 += rp.shape[0]
-            f0 += rf.shape[0]
-        psi_all, kinds_all = np.vstack(psi), np.concatenate(kinds)
-        fac = factor_constraints(psi_all, kinds_all, np.vstack(phi), self._tr, self.constraint_rcond)
-        system = {"factor": fac, "row_slices": row_slices, "force_slices": force_slices,
-                  "target_w": np.concatenate(targets), "zvg": np.empty((3, k)), "rhs": np.empty(r0),
-                  "y": np.empty(fac.rank), "forces": np.zeros(f0), "gc": np.empty(k),
-                  "g_total": np.empty(k), "resid": np.empty(r0), "rcond": self.constraint_rcond}
-        if self._warp:
-            system["warp"] = self._warp_system(psi_all, kinds_all)
-        return system
-
-    def _warp_system(self, psi_all: np.ndarray, kinds_all: np.ndarray) -> dict:
-        """What the warped constraint solve needs while the constraint set and the step stay."""
-        k = self._k
-        coef = np.stack([np.stack(self._tr.coefficients(kind)) for kind in KINDS])   # (3 kinds, 3, k)
-        size = float(np.linalg.norm(np.ptp(self.model.rest_positions, axis=0))) or 1.0
-        dt = self._dt
-        weights = np.array([row_weight(kind, dt) for kind in KINDS])[kinds_all]
-        return {"psi": psi_all, "kinds": kinds_all, "coef": coef, "weights": weights,
-                "used": sorted({0, *np.unique(kinds_all).tolist()}),             # positions always
-                "rot": np.vstack([self._rot_rows(c.points)[:, :k] for c in self._constraints]),
-                "phi_lin": np.vstack([self._rows(c.force_points)[:, :k] for c in self._constraints]),
-                "phi_rot": np.vstack([self._rot_rows(c.force_points)[:, :k] for c in self._constraints]),
-                "same_points": all(c.force_points.key == c.points.key for c in self._constraints),
-                # the rows' natural sizes: the body's size, per second, per second squared
-                "scale": np.array([size, size / dt, size / dt ** 2])[kinds_all],
-                "y": None, "iterations": 0, "residual": np.zeros(len(kinds_all)), "linear": False,
-                "wanted": None, "offset": None}
-
-    @staticmethod
-    def _warped_values(wsys: dict, q: np.ndarray) -> np.ndarray:
-        """(m,) the constrained rows' warped values for modal quantities q (3 kinds, k) (z, z', z''):
-        positions R~ u (the displacement from rest), rates the warp's tangent map of z' or z''."""
-        kinds, psi, rot = wsys["kinds"], wsys["psi"], wsys["rot"]
-        P = len(kinds) // 3
-        u, th = (psi @ q[0]).reshape(P, 3), (rot @ q[0]).reshape(P, 3)
-        out = warp(u, th).reshape(-1)
-        for K in (1, 2):
-            rows = kinds == K
-            if rows.any():
-                out[rows] = warp_tangent(u, th, (psi @ q[K]).reshape(P, 3), (rot @ q[K]).reshape(P, 3)).reshape(-1)[rows]
-        return out
-
-    def _warped_constraint_forces(self, s: dict, zvg: np.ndarray) -> np.ndarray | None:
-        """(k,) modal force of the constraints, met in the warped shape; None when not met.
-
-        The forces f act at the force points along the warp's Jacobian at the step's start,
-        Phi = R~ W_p + D Theta_p (world forces pulled back: they do no work along the
-        constraint's own manifold, which would pump energy), so gc = Phi^T f, and a modal quantity
-        of kind K after the step is q_K = pred_K + cg_K gc.  The unknowns are the constrained
-        rows' linear values y after the step (linear displacements, or their rates), which the
-        linear solve L f = y - psi pred (L = psi diag(cg) Phi^T, m x m; least squares when
-        over-determined) turns into forces: so q_K = c_K + B_K y is affine in y.  Position rows
-        ask X + R~(Theta q) W q = target, velocity and acceleration rows that the warp's tangent
-        map applied to q', q'' equals the target.  Newton's method on y starts from the last
-        step's y (positions move smoothly) and else from the targets themselves (the linear
-        answer).  An answer is taken when it meets every row and stays near the linear answer
-        (each point's |y - d| <= WARP_REACH |d|: the warped map also has far-off, wildly turned
-        solutions)."""
-        wsys = s["warp"]
-        k = self._k
-        coef, kinds, used, wrow = wsys["coef"], wsys["kinds"], wsys["used"], wsys["weights"]
-        psi, rot, lin, frot = wsys["psi"], wsys["rot"], wsys["phi_lin"], wsys["phi_rot"]
-        P, F = len(kinds) // 3, lin.shape[0] // 3
-        z = self._xk[0]
-        _, Rt, D = warp_jacobians((lin @ z).reshape(F, 3), (frot @ z).reshape(F, 3))
-        phi = (np.einsum("fij,fjr->fir", Rt, lin.reshape(F, 3, k))
-               + np.einsum("fij,fjr->fir", D, frot.reshape(F, 3, k))).reshape(3 * F, k)
-        pred = np.einsum("kcr,cr->kr", coef, zvg)                 # (3 kinds, k): each kind without gc
-        wanted = s["target_w"] / wrow                             # d = target - rest, v, a
-        L, base = np.empty((len(kinds), 3 * F)), np.empty(len(kinds))
-        for K in used:
-            rows = kinds == K
-            L[rows] = (psi[rows] * coef[K, 2]) @ phi.T
-            base[rows] = psi[rows] @ pred[K]
-        if L.shape[0] == L.shape[1]:
-            try:
-                L_inv = np.linalg.inv(L)
-            except np.linalg.LinAlgError:
-                L_inv = np.linalg.pinv(L, rcond=1e-12)
-        else:                                  # weighted least squares, minimum-norm forces
-            L_inv = np.linalg.pinv(L * wrow[:, None], rcond=1e-12) * wrow[None, :]
-        to_gc = phi.T @ L_inv                                     # (k, m): gc per unit y
-        B = {K: coef[K, 2][:, None] * to_gc for K in used}
-        c = {K: pred[K] - B[K] @ base for K in used}
-
-        # u and theta of every point (and their rates) as affine maps of y: [psi; Theta] (c + B y).
-        both = np.vstack([psi, rot])                              # (2m, k)
-        c_ut = {K: both @ c[K] for K in used}
-        B_ut = {K: both @ B[K] for K in used}                     # (2m, m)
-        m = len(kinds)
-        rate_rows = [(K, kinds == K) for K in used[1:]]
-
-        def values(y):
-            ut = c_ut[0] + B_ut[0] @ y
-            u, th = ut[:m].reshape(P, 3), ut[m:].reshape(P, 3)
-            out = warp(u, th).reshape(-1)
-            for K, rows in rate_rows:
-                dut = c_ut[K] + B_ut[K] @ y
-                out[rows] = warp_tangent(u, th, dut[:m].reshape(P, 3), dut[m:].reshape(P, 3)).reshape(-1)[rows]
-            return out
-
-        calls = [0]
-
-        def jacobian(y):
-            calls[0] += 1
-            if calls[0] == 1 and wsys["same_points"]:
-                # the force points are the constrained points: the warp's Jacobian at the step's
-                # start (computed above for the forces) serves the first, chord, iterations
-                Rp, Dp = Rt, D
-            else:
-                ut = c_ut[0] + B_ut[0] @ y
-                _, Rp, Dp = warp_jacobians(ut[:m].reshape(P, 3), ut[m:].reshape(P, 3))
-            J = np.empty((m, m))
-            for K in used:
-                # rate rows: the tangent map at the end-of-step shape times the rate's own change
-                # (their Jacobian leaves out the tangent's change: quasi-Newton for them)
-                JK = (np.einsum("pij,pjn->pin", Rp, B_ut[K][:m].reshape(P, 3, m))
-                      + np.einsum("pij,pjn->pin", Dp, B_ut[K][m:].reshape(P, 3, m))).reshape(m, m)
-                if len(used) == 1:
-                    return JK
-                rows = kinds == K
-                J[rows] = JK[rows]
-            return J
-
-        scale = wsys["scale"]
-        pos = (kinds == 0).reshape(P, 3)[:, 0]                   # points under position constraints
-        d_len = np.linalg.norm(wanted.reshape(P, 3)[pos], axis=1)
-
-        def good(y, r):
-            # R~(theta) y = d turns y by at most |theta| (and shortens it a little): |y - d| <=
-            # 2 sin(|theta| / 2) |d| / (shortening); 1.7 |d| allows rotations of 2 rad
-            if not np.all(np.abs(r) <= 1e-9 * scale):
-                return False
-            off = np.linalg.norm((y - wanted).reshape(P, 3)[pos], axis=1)
-            return bool(np.all(off <= WARP_REACH * d_len + 1e-9 * scale[0]))
-
-        it = 0
-        last = wsys["y"]
-        starts = (wanted,)
-        if last is not None and last.shape == wanted.shape:
-            # the warp's correction y - d changes smoothly: carry it (extrapolated) to the new
-            # targets; then the last answer itself; then the linear answer
-            corr = last - wsys["wanted"]
-            prev = wsys.get("corr")
-            guess = wanted + (2.0 * corr - prev if prev is not None and prev.shape == corr.shape else corr)
-            starts = (guess, last, wanted)
-            wsys["corr"] = corr
-        goal, now = wanted, None
-        for frac in (1.0, 0.5, 0.25, 0.125, 0.0625):
-            if frac < 1.0:
-                # Too far for one step (a jump of the targets) or out of reach: move towards the
-                # targets from where the rows are now, as far as a warped answer goes (reported
-                # as a miss; the next steps go on from there).
-                if now is None:              # where the rows are now (acceleration rows: as wanted)
-                    now = self._warped_values(wsys, np.stack([self._xk[0], self._xk[1], self._xk[1]]))
-                    now[kinds == 2] = wanted[kinds == 2]
-                goal = now + frac * (wanted - now)
-            for start in starts:
-                y, r, it_s = warped_targets(values, jacobian, start, goal, scale, tol=WARP_TOL)
-                it += it_s
-                ok = good(y, r)
-                if ok:
-                    break
-            if ok:
-                break
-        wsys["iterations"] = it
-        if not ok:
-            return None
-        r = r + goal - wanted                                     # the miss of the wanted targets
-        f = L_inv @ (y - base)
-        wsys["residual"] = r
-        wsys["wanted"], wsys["y"] = wanted, y
-        s["forces"][:] = f
-        s["resid"][:] = r * wrow
-        return phi.T @ f
+        self._stage.remove(c)
 
     def constraint_report(self) -> ConstraintReport | None:
         """How the last step met its constraints (None before a constrained step)."""
-        if not self._solved or self._system is None:
-            return None
-        s = self._system
-        fac: ConstraintFactor = s["factor"]
-        if "warp" in s:                  # relative to the rows' natural sizes (the body's size, ...)
-            wsys = s["warp"]
-            rel = float(np.abs(wsys["residual"] / wsys["scale"]).max())
-        else:
-            scale = max(float(np.abs(s["target_w"]).max()), float(np.abs(s["target_w"] - s["rhs"]).max()))
-            res = float(np.abs(s["resid"]).max())
-            rel = res / scale if scale > 0 else (0.0 if res == 0 else np.inf)
-        return ConstraintReport(feasible=bool(rel <= FEASIBLE_TOL), rank=fac.rank, n_rows=fac.n_rows,
-                                n_force_dofs=int(fac.right.shape[0]), residual=rel,
-                                truncated=int(fac.singular.size - fac.rank))
+        return self._stage.report()
 
     def _constraint_force(self, c: Constraint) -> np.ndarray:
         """(k_phi, 3) force the constraint applied over the last step."""
-        if not (self._solved and self._system is not None and c.active):
-            return np.zeros((len(c.force_points), 3))
-        return self._system["forces"][self._system["force_slices"][id(c)]].reshape(-1, 3).copy()
+        return self._stage.force(c)
 
     def _constraint_error(self, c: Constraint) -> float:
         """Largest deviation of the constraint's values from its targets after the last step."""
-        if not (self._solved and self._system is not None and c.active):
-            return 0.0
-        rows = self._system["row_slices"][id(c)]
-        return float(np.abs(self._system["resid"][rows]).max()) / row_weight(c.kind, self._dt)
+        return self._stage.error(c)
 
     # ==== the step stages ====================================================================
     def _gather_forces(self) -> np.ndarray | None:
@@ -755,57 +516,6 @@ class Simulation:
             return self._g[:k]
         return self._gk_held if self._held_nonzero else None
 
-    def _constraint_forces(self, g: np.ndarray | None) -> np.ndarray | None:
-        """Add the forces that meet every constraint at the end of this step (exact discrete form)."""
-        if not self._constraints:
-            return g
-        if self._system is None or self._system["rcond"] != self.constraint_rcond:
-            self._system = self._build_system()
-        s = self._system
-        fac: ConstraintFactor = s["factor"]
-        zvg, rhs, y, gc = s["zvg"], s["rhs"], s["y"], s["gc"]
-        zvg[:2] = self._xk
-        if g is None:
-            zvg[2] = 0.0
-        else:
-            zvg[2] = g
-        if "warp" in s and not s["warp"]["linear"]:
-            gc_w = self._warped_constraint_forces(s, zvg)
-            if gc_w is not None:
-                gc[:] = gc_w
-                self._solved = True
-                return np.add(zvg[2], gc, out=s["g_total"])
-            # Not met in the warped shape (a target beyond its reach, e.g. one that would stretch
-            # the body, or met only by far-off bent answers): from this step until the constraint
-            # set changes, the linear constraint is met (linear displacement = target - rest),
-            # which is always stable; switching back and forth would pump energy into the body.
-            # It continues from where the points are (their linear displacement now) and follows
-            # the targets' moves, so the switch makes no jump.  The report gives the warped miss.
-            wsys = s["warp"]
-            wsys["linear"] = True
-            if wsys["wanted"] is not None:
-                here = wsys["psi"] @ self._xk[0]
-                wsys["offset"] = np.where(wsys["kinds"] == 0, here - wsys["wanted"], 0.0)
-        target_w = s["target_w"]
-        if "warp" in s and s["warp"]["offset"] is not None:
-            target_w = target_w + s["warp"]["weights"] * s["warp"]["offset"]
-        np.dot(fac.predict, zvg.reshape(-1), out=rhs)
-        np.subtract(target_w, rhs, out=rhs)
-        np.dot(fac.left, rhs, out=y)
-        np.dot(fac.right, y, out=s["forces"])
-        np.dot(fac.modal, y, out=gc)
-        np.dot(fac.gain, gc, out=s["resid"])
-        np.subtract(rhs, s["resid"], out=s["resid"])
-        self._solved = True
-        g_total = np.add(zvg[2], gc, out=s["g_total"])
-        if "warp" in s:                           # the miss of the warped shape
-            wsys = s["warp"]
-            zvg_end = np.stack([zvg[0], zvg[1], s["g_total"]])
-            q_end = np.einsum("kcr,cr->kr", wsys["coef"], zvg_end)
-            wsys["residual"] = self._warped_values(wsys, q_end) - s["target_w"] / wsys["weights"]
-            np.multiply(wsys["residual"], wsys["weights"], out=s["resid"])
-        return g_total
-
     def _oscillate(self, g: np.ndarray | None, reps: int) -> None:
         """Advance the active modes reps steps with g held (exact transition)."""
         # The drive (hold gain * force) is reused while the force is the unchanged held load (or none).
@@ -816,10 +526,7 @@ class Simulation:
             else:
                 np.multiply(self._tr.hold, g, out=self._drive_k)
             self._drive_of, self._drive_fresh = g, steady
-        if self._block is not None:
-            advance_dense(self._block, self._xf, reps, self._drive.reshape(-1), self._work_f)
-        else:
-            advance(self._tr, self._xk, reps, None if g is None else self._drive_k, self._work)
+        self._stage.oscillate(self._xf, self._xk, self._drive, g is not None, reps, self._work_f, self._work)
 
     def _bookkeep(self, reps: int) -> None:
         self.state.time += reps * self._dt
