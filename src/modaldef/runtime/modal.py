@@ -21,7 +21,7 @@ from collections import OrderedDict
 import numpy as np
 
 from .constraints import DEFAULT_RCOND, FEASIBLE_TOL, KINDS, ConstraintFactor, ConstraintReport, factor_constraints, row_weight
-from .oscillators import advance, advance_dense, rayleigh_gamma, transition
+from .oscillators import advance, advance_dense, transition
 from .warp import warp, warp_jacobians, warp_tangent, warped_targets
 
 _TRANSITION_CACHE = 16    # transitions kept per stage (dt, damping, scale, active modes)
@@ -33,17 +33,17 @@ DENSE_MAX_MODES = 96
 # far-off, wildly turned solutions.
 WARP_REACH = 1.7
 # Warped constraints are met to this fraction of the body's size (its diagonal; per dt and dt^2
-# for velocity and acceleration rows): 1e-10 m on a 1 m body.
-WARP_TOL = 1e-10
+# for velocity and acceleration rows): 1e-12 m on a 1 m body.
+WARP_TOL = 1e-12
 
 
 class ModalStage:
     """The modes of one anchored body over a step (see the module docstring).
 
     n_modes: the body's modes; size [m]: its size (the warped constraints' tolerance scale).
-    Constraints are added with their rows (:meth:`add`); ``c._target`` (k, 3) is read in the
-    body's frame (the caller converts), and ``c.kind``, ``c.points``, ``c.force_points`` are the
-    handle's own.
+    Constraints are added with their rows (:meth:`add`); their targets (k, 3) are read in the
+    body's frame by ``target_of(c)`` (default ``c._target``), and ``c.kind``, ``c.points``,
+    ``c.force_points`` are the handle's own.
     """
 
     def __init__(self, n_modes: int, size: float):
@@ -58,25 +58,30 @@ class ModalStage:
         self._tr_cache: OrderedDict = OrderedDict()
         self.tr = self.block = None
         self.k = self.n_modes
+        # c's target (k, 3) in the body's frame: its own by default (Simulation); a scene gives
+        # the step's goal turned into the body's frame
+        self.target_of = lambda c: c._target
 
     # ---- the transition ------------------------------------------------------------------
-    def configure(self, eigenvalues, dt: float, damping, scale: float, k: int):
-        """Pick the transition of the first k modes for (dt, Rayleigh damping, stiffness scale)
-        (cached) and its dense one-step matrix; the constraint system is rebuilt for it."""
-        key = (float(dt), tuple(damping), float(scale), int(k))
+    def configure(self, lam: np.ndarray, gamma: np.ndarray, dt: float, k: int):
+        """Use the transition of the first k modes of eigenvalues lam and damping rates gamma (n,)
+        over dt (cached by its inputs) with its dense one-step matrix; the constraint system is
+        factored again for it when it changed.  Returns the transition."""
+        lam, gamma = np.asarray(lam, float)[:k], np.asarray(gamma, float)[:k]
+        key = (float(dt), int(k), lam.tobytes(), gamma.tobytes())
         cached = self._tr_cache.get(key)
         if cached is None:
-            lam = scale * np.asarray(eigenvalues, float)[:k]
-            tr = transition(lam, rayleigh_gamma(lam, damping), dt)
+            tr = transition(lam, gamma, dt)
             cached = (tr, tr.block(self.n_modes) if self.n_modes <= DENSE_MAX_MODES else None)
             self._tr_cache[key] = cached
             if len(self._tr_cache) > _TRANSITION_CACHE:
                 self._tr_cache.popitem(last=False)
         else:
             self._tr_cache.move_to_end(key)
-        self.tr, self.block = cached
-        self.k = int(k)
-        self._system = None
+        if cached[0] is not self.tr:
+            self.tr, self.block = cached
+            self.k = int(k)
+            self._system = None
         return self.tr
 
     def oscillate(self, x_flat: np.ndarray, x_k: np.ndarray, drive: np.ndarray, forced: bool, reps: int,
@@ -110,14 +115,15 @@ class ModalStage:
         self.solved = False
 
     def retarget(self, c) -> None:
-        """c's target moved (c._target, body frame): only the right-hand side changes."""
+        """c's target moved (target_of(c)): only the right-hand side changes."""
         if self._system is not None:
             s = self._system
             s["target_w"][s["row_slices"][id(c)]] = self._weighted_target(c)
 
     def _weighted_target(self, c) -> np.ndarray:
         rest = self._rows[id(c)][4]
-        t = c._target.reshape(-1) if rest is None else c._target.reshape(-1) - rest
+        t = np.asarray(self.target_of(c), float).reshape(-1)
+        t = t if rest is None else t - rest
         return row_weight(c.kind, self.tr.dt) * t
 
     def _build_system(self) -> dict:

@@ -25,7 +25,7 @@ from ..rigid.state import make_body_set
 from .constraints import Constraint
 from .forces import HeldForce, point_vectors
 from .points import Points, as_points
-from .step import World, external_forces, step
+from .step import World, can_touch, external_forces, step
 from .targets import PointSet, PositionTargets, reachable_goal
 from .scenefile import check_scene, read_scene
 
@@ -88,11 +88,14 @@ class Scene:
     constraint acts on its modes through the warp's Jacobian at the current state, J = Rt W_p +
     D Th_p (the pull-back J^T f; for a free body the elastic part in the body frame).  The rows
     are linearized at the start of each (sub)step: contact is posed on that linearization and
-    position constraints (pin, drag) are met in the warped shape by the step's Newton / chord
-    corrections on the warped row values, not exactly: a dragged tip of a warped anchored
-    cantilever (1 m, 240 steps/s, tests/runtime/test_scene_warp.py) ends its steps within 1e-13 m
-    of the step's goal on a 7 cm swing; on a 27 cm swing whose target starts at about 2 m/s the
-    median miss is 4e-14 m and the worst 8e-10 m (the first steps; the linear body: 2e-16 m).  Uniform gravity on an
+    position constraints (pin, drag) are met in the warped shape by the step's Newton corrections
+    on the warped row values, not exactly: a dragged tip of a warped anchored cantilever (1 m, 240
+    steps/s, tests/runtime/test_scene_warp.py) ends its steps within 1e-12 m of the step's goal on
+    a 7 cm swing, with a ground far below (the general step) within 1e-13 m; on a 27 cm swing
+    whose target starts at about 2 m/s the median miss is 4e-14 m and the worst 8e-10 m (the
+    first steps; the linear body: 2e-16 m).  Anchored bodies that nothing can touch meet their
+    constraints as Simulation does (runtime/modal.py: Newton on the linear targets to 1e-12 of the
+    body's size).  Uniform gravity on an
     anchored warped body is pulled back at the current shape every step; a free body's frame takes
     gravity as before (its elastic modes do not).  Acceleration constraints use J z'' and leave
     out the J' z' term of the warp's curvature.  The swept test's travel bounds (collision.sweep) use
@@ -170,6 +173,7 @@ class Scene:
         self._held: list[HeldForce] = []      # hold_force() handles
         self._once = None                     # apply_force() loads of the next step: (F, tau, g)
         self._constraints: list[Constraint] = []
+        self._stages: dict = {}               # body -> (key, its ModalStage, R) (_modal_stages)
         self._point_sets: dict = {}
         self._modal_params: dict = {}         # set_modal_parameters() per body
         self._loads_for_acc = None            # the last step's loads with its acceleration-constraint forces
@@ -398,27 +402,86 @@ class Scene:
             x0 = None if self.sound is None else (self.state.modal.copy(), self.state.time, id(self.bodies))
             self._follow_scripts(t1)
             loads = self._loads()
-            acc = [c for c in self._constraints if c.kind == "acceleration"]
-            if acc:
-                loads = self._acceleration_forces(acc, loads)
             pos = [c for c in self._constraints if c.kind == "position"]
             for c in pos:
                 self._aim(c)
+            # anchored bodies that nothing can touch: each body's ModalStage meets its constraints
+            stages = self._modal_stages() if self._constraints and self._modal_world() else None
+            acc = [c for c in self._constraints if c.kind == "acceleration"] if stages is None else []
+            if acc:
+                loads = self._acceleration_forces(acc, loads)
             targets = PositionTargets(pos, self.state.time, t1) if pos else None
             self.state, self._geom, self._raw, self.info = step(self.world, self.state, self._geom, self._raw,
-                                                                loads, targets)
-            if targets is not None:
-                for c, sl in targets.slices():
-                    c._impulse = self.info.constraint_impulses[sl].reshape(-1, 3)
+                                                                loads, targets, stages)
+            if self.info.modal:
+                for b, stage, k, R in stages:
+                    for c in stage.constraints:
+                        c._impulse = self.world.dt * (stage.force(c) @ R.T)
+                for c in pos:
                     c._start = c._goal.copy()
                     c._last_target = c._target.copy()
-            vel = [c for c in self._constraints if c.kind == "velocity"]
-            if vel:
-                self._velocity_impulses(vel)
+            else:
+                if targets is not None:
+                    for c, sl in targets.slices():
+                        c._impulse = self.info.constraint_impulses[sl].reshape(-1, 3)
+                        c._start = c._goal.copy()
+                        c._last_target = c._target.copy()
+                vel = [c for c in self._constraints if c.kind == "velocity"]
+                if vel:
+                    self._velocity_impulses(vel)
             self._once = None
             self.n_steps += 1
             if x0 is not None:
                 self._feed_sound(*x0)
+
+    def _modal_world(self) -> bool:
+        """Every body anchored and nothing to touch or join: the world's step is modal (step.modal_step)."""
+        return bool(np.all(self.bodies.anchored)) and not can_touch(self.world) and self.world.joint_rows is None
+
+    def _modal_stages(self) -> list:
+        """[(b, ModalStage, k, R)] of the bodies with constraints, aimed at this step's targets:
+        each body's stage is made once per constraint set and body parameters (runtime/modal.py)."""
+        from .modal import ModalStage
+
+        by_body: dict = {}
+        for c in self._constraints:
+            by_body.setdefault(c.body, []).append(c)
+        out = []
+        h = self.world.dt
+        for b, cons in by_body.items():
+            body = self.bodies.bodies[b]
+            key = (id(body), tuple(id(c) for c in cons))
+            got = self._stages.get(b)
+            if got is None or got[0] != key:
+                stage = ModalStage(body.n_modes, body.size)
+                stage.warp = body.warp
+                R = quat.to_matrix(self.state.orientation[b])
+                p = self.state.position[b].copy()
+                # targets into the body's frame: positions relative to its centre of mass
+                stage.target_of = (lambda c, R=R, p=p: (c._goal - p) @ R if c.kind == "position" else c._target @ R)
+                for c in cons:
+                    X, B, Th = self._rows_of(c._set)
+                    k3 = 3 * len(c._set)
+                    psi = B.reshape(k3, body.n_modes)
+                    rot = None if Th is None else Th.reshape(k3, body.n_modes)
+                    stage.add(c, psi, psi, rot, rot, X.reshape(-1) if c.kind == "position" else None)
+                got = self._stages[b] = (key, stage, R)
+            _, stage, R = got
+            k = self.modal_parameters(b)["n_active_modes"]
+            stage.configure(body.eigenvalues, body.gamma, h, k)
+            for c in cons:
+                stage.retarget(c)
+            out.append((b, stage, k, R))
+        return out
+
+    def _rows_of(self, ps: PointSet):
+        """(X (k, 3) rest points relative to the centre of mass, B (k, 3, n_modes) their modal
+        rows, Th (k, 3, n_modes) their rotation rows or None when the body does not warp)."""
+        body = self.bodies.bodies[ps.body]
+        X = np.einsum("kj,kjc->kc", ps.w, body.point_rest[ps.pts])
+        B = np.einsum("kj,kjcm->kcm", ps.w, body.point_basis[ps.pts])
+        Th = None if not body.warp else np.einsum("kj,kjcm->kcm", ps.w, body.point_rot[ps.pts])
+        return X, B, Th
 
     # ---- sound ---------------------------------------------------------------------
     def enable_sound(self, listener=None, rate: int = 44100, gain: float = 1.0):
@@ -527,11 +590,7 @@ class Scene:
     def _local(self, ps: PointSet, z: np.ndarray):
         """(p (k, 3) deformed points, J (k, 3, n_modes_b) their modal Jacobian) of a point set at
         modal coordinates z, body frame: X + B z and B, or warped (rigid.body.deformed_points)."""
-        body = self.bodies.bodies[ps.body]
-        X = np.einsum("kj,kjc->kc", ps.w, body.point_rest[ps.pts])
-        B = np.einsum("kj,kjcm->kcm", ps.w, body.point_basis[ps.pts])
-        Th = None if not body.warp else np.einsum("kj,kjcm->kcm", ps.w, body.point_rot[ps.pts])
-        return deformed_points(X, B, Th, z)
+        return deformed_points(*self._rows_of(ps), z)
 
     def _world_points(self, ps: PointSet, state=None) -> np.ndarray:
         st = self.state if state is None else state
@@ -728,6 +787,8 @@ class Scene:
             now = self._world_points(c._set)
         elif c.kind == "velocity":
             now = self._world_point_velocities(c._set)
+        elif self.info is not None and self.info.modal and c.body in self._stages:
+            return self._stages[c.body][1].error(c)          # the modal step's own end-of-step miss
         else:
             now = self._point_accelerations(c._set, self.state, self._loads_for_acc)
         return float(np.abs(now - c._target).max())

@@ -26,7 +26,7 @@ from ..errors import OptionError
 from .constraints import Constraint, ConstraintReport
 from .forces import HeldForce, gravity_basis, modal_force, point_vectors
 from .modal import ModalStage
-from .oscillators import Transition
+from .oscillators import Transition, rayleigh_gamma
 from .points import Points, as_points
 from .warp import warp, warp_pullback, warp_render, warp_tangent, warped_gravity
 
@@ -238,7 +238,8 @@ class Simulation:
         """Pick the transition for the current parameters (the stage keeps them) and the views on
         the active modes."""
         k, n = self._k, self.n_modes
-        self._tr = self._stage.configure(self._lam0, self._dt, self._damping, self._scale, k)
+        lam = self._scale * self._lam0
+        self._tr = self._stage.configure(lam, rayleigh_gamma(lam, self._damping), self._dt, k)
         self._xk = self.state.x[:, :k]
         self._work = np.empty((2, 2, k))
         self._drive = np.zeros((2, n))

@@ -19,8 +19,9 @@ An anchored body takes part through its modes only (zero inverse mass and inerti
 A world where nothing can touch (one body, or bodies that do not collide, and no grounds) skips
 the collision stages (its geometry is left to whoever asks: None); with no joints and no position
 constraints either, the step is forces -> oscillators + rigid motion; if its bodies are all
-anchored, position constraints are met by the exact modal solve of paper 3.4.1
-(modal_targets_step) unless a force bound binds.
+anchored, its manipulation constraints (position, velocity, acceleration) are met by each body's
+ModalStage (runtime/modal.py: the exact discrete form of paper 3.4.1, as in Simulation, which is
+such a world of one body) unless a force bound binds (modal_step).
 """
 from __future__ import annotations
 
@@ -34,9 +35,8 @@ from ..collision.sweep import swept_pairs, travel_bounds
 from ..contact.constraint import force_stage, project_penetrations, settle_equalities, velocity_stage
 from ..contact.lcp import get_solver
 from ..contact.penalty import penalty_stage
-from ..contact.rows import Rows, _points, contact_rows, row_values
+from ..contact.rows import Rows, contact_rows, row_values
 from ..rigid import quaternion as quat
-from ..rigid.body import deformed_points
 from ..rigid.motion import Transitions, advance
 from ..rigid.state import BodySet, State
 from .targets import impulse_room
@@ -78,6 +78,7 @@ class StepInfo:
     contacts: Contacts | None = None
     normal_forces: np.ndarray | None = None
     constraint_impulses: np.ndarray | None = None   # (n_rows,) of the position constraints [N s]
+    modal: bool = False               # the step was modal_step's (the constraints' stages met them)
 
 
 def external_forces(world: World, state: State, extra=None):
@@ -127,17 +128,24 @@ def _equalities(world: World, targets, t: float) -> Rows | None:
     return got[1]
 
 
-def step(world: World, state: State, geom=None, raw: Contacts | None = None, loads=None, targets=None):
+def step(world: World, state: State, geom=None, raw: Contacts | None = None, loads=None, targets=None,
+         stages=None):
     """Advance `state` by world.dt.  geom/raw: the geometry and raw contacts of `state` if known
     (the previous step's end); loads: (F, tau, g) user loads held over the step; targets: the
     position constraints (an object with n_rows and rows_at(t) -> Rows from a body point to a
     world target, the target where the point must be at time t: see Scene and runtime.targets),
     met at the end of every sub-step like joints, their impulse within dt max_force per row and
-    recorded in StepInfo.constraint_impulses.  Returns (new state, its geometry, its raw
-    contacts, StepInfo)."""
+    recorded in StepInfo.constraint_impulses; stages: for a world of anchored bodies that
+    nothing can touch, the bodies' constraints as ModalStages (see modal_step), which then meet
+    them (StepInfo.modal) unless a force bound binds (then targets are met as above).  Returns
+    (new state, its geometry, its raw contacts, StepInfo)."""
     bodies, cm, tr = world.bodies, world.collision, world.transitions
     touch = can_touch(world)
     if not touch and world.joint_rows is None:
+        if stages and bool(np.all(bodies.anchored)):
+            got = modal_step(world, state, loads, stages)
+            if got is not None:
+                return got
         if targets is None:
             # nothing can touch anything: the forces and the closed-form motion are the whole step
             # (the collision geometry is left to whoever asks for it: None)
@@ -145,10 +153,6 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
                           inertial=world.inertial_loads)
             new.time = state.time + world.dt
             return new, None, None, StepInfo(n_substeps=1)
-        if bool(np.all(bodies.anchored)):
-            got = modal_targets_step(world, state, loads, targets)
-            if got is not None:
-                return got
     solver = get_solver(world.solver)
     info = StepInfo()
     nj = 0 if world.joint_rows is None else len(world.joint_rows)
@@ -302,89 +306,32 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
     return state, geom, raw, info
 
 
-def modal_targets_step(world: World, state: State, loads, targets):
-    """The step of a world of anchored bodies that cannot touch, with position constraints: the
-    exact discrete form of paper 3.4.1, solved by Simulation's own factorization
-    (runtime.constraints.factor_constraints).  Held forces f (n_rows,) at the points, one per row,
-    put every point on its target at the end of the step: with J (n_rows, n_modes) the rows' modal
-    Jacobian (fixed: anchored frames do not turn) and G the modal position gain of the exact
-    transition, J G J^T f = target - (where the points go without f), in the least-squares,
-    minimum-norm sense (rows at fixed nodes, or redundant ones, take no force).  A body with modal
-    warping has rows that are not linear in z: J is taken at the start of the step and the targets
-    are met by chord iterations on the warped row values (to 1e-13 of the targets' size, at most six
-    solves with the one factor; a target that moves far in one step may be left short by what
-    they cannot close).  Returns (state,
-    None, None, StepInfo), or None when a row's force would exceed its bound (max_force): the
-    general step (bounded force stage) takes over then."""
-    from .constraints import DEFAULT_RCOND, factor_constraints
-
-    bodies, tr = world.bodies, world.transitions(world.dt)
+def modal_step(world: World, state: State, loads, stages):
+    """The step of a world of anchored bodies that nothing can touch (no grounds, no colliding
+    pairs, no joints), with manipulation constraints: the held loads, then per body with
+    constraints the forces its ModalStage finds (runtime/modal.py: every constraint met at the
+    end of the step in the exact discrete form of paper 3.4.1, least squares and minimum norm
+    where infeasible, in the warped shape for a warped body: Simulation's solve), then the modes'
+    exact transition.  stages: [(b, ModalStage, k, R)] per body with constraints: its stage
+    (targets already set for this step), its active modes k and its frame's rotation R (3, 3).
+    Returns (state, None, None, StepInfo(modal=True)), or None when a constraint's force would
+    exceed its max_force (per point and world axis): the general step's bounded stages take over."""
     h = world.dt
-    rows = targets.rows_at(state.time + h)
     _, _, g = external_forces(world, state, loads)
     modal = state.modal
-    # J, the rows' rest values and the factor depend on the points and the transition only
-    # (anchored frames stay put): kept with the transitions, by the targets' key
-    cache = world.transitions.__dict__.setdefault("_modal_targets", {})
-    key = (getattr(targets, "key", None), h)
-    sides = _points(bodies, rows, 0)
-    warped = any(Th is not None for *_, Th in sides)
-    got = cache.get(key) if key[0] is not None and not warped else None
-    if got is None:
-        J = np.zeros((len(rows), modal.shape[1]))
-        rest = np.zeros(len(rows))                                          # d . p(z = 0)
-        for b, sel, X, Bp, Th in sides:
-            R = quat.to_matrix(state.orientation[b])
-            d_local = rows.direction[sel] @ R                               # R^T d per row
-            if Th is not None:
-                # modal warping: the rows linearized at the start, p(z) ~ p(z0) + J (z - z0)
-                z0 = modal[0, bodies.modes_of(b)]
-                pl, Bp = deformed_points(X, Bp, Th, z0)
-                X = pl - Bp @ z0
-            J[sel, bodies.modes_of(b)] = np.einsum("ri,rik->rk", d_local, Bp)
-            rest[sel] = np.einsum("ri,ri->r", d_local, X) + rows.direction[sel] @ state.position[b]
-        if warped:
-            # warped: J changes every step, so no factorization to keep: the rows' small system
-            # J diag(cg) J^T f = rhs by its pseudoinverse (least squares, minimum norm)
-            got = (rest, J)
-        else:
-            got = (rest, factor_constraints(J, np.zeros(len(rows), np.int64), J, tr, DEFAULT_RCOND))
-        if key[0] is not None and not warped:
-            cache[key] = got
-            if len(cache) > 8:
-                cache.pop(next(iter(cache)))
-    want = np.einsum("ri,ri->r", rows.direction, rows.world_b)
-    if not warped:
-        rest, fac = got
-        free = fac.predict @ np.concatenate([modal[0], modal[1], g])
-        y = fac.left @ (fac.weights * (want - rest) - free)
-        new_modal = tr.col_z * modal[0] + tr.col_v * modal[1] + tr.hold * (g + fac.modal @ y)
-        f = fac.right @ y                                                   # (n_rows,) [N]
-    else:
-        rest, J = got
-        cg = tr.hold[0]                                                     # z at the end of the step
-        q_free = tr.col_z[0] * modal[0] + tr.col_v[0] * modal[1] + cg * g
-        A_inv = np.linalg.pinv((J * cg) @ J.T, rcond=DEFAULT_RCOND)
-        goal = want - rest - J @ q_free                                     # d . target - where z_free puts it
-        f = np.zeros(len(rows))
-        for _ in range(8):
-            # the chord method on the linearized rows (the one pseudoinverse), until the warped
-            # points meet their targets (a few iterations: the Jacobian changes little over a step)
-            f = f + A_inv @ goal
-            new_modal = tr.col_z * modal[0] + tr.col_v * modal[1] + tr.hold * (g + J.T @ f)
-            end = State(state.time + h, state.position, state.orientation, state.velocity,
-                        state.angular_momentum, new_modal)
-            miss = row_values(bodies, end, rows)                             # d . (point - target)
-            if np.max(np.abs(miss)) <= 1e-11 * max(1.0, float(np.max(np.abs(want)))):
-                break
-            goal = -miss
-    if np.any(f < rows.lower) or np.any(f > rows.upper):
-        return None
+    for b, stage, k, R in stages:
+        s0 = int(world.bodies.mode_offsets[b])
+        sl = slice(s0, s0 + k)
+        gk = stage.forces(modal[:, sl], g[sl].copy())
+        for c in stage.constraints:
+            if np.isfinite(c.max_force) and np.any(np.abs(stage.force(c) @ R.T) > c.max_force):
+                return None
+        g[sl] = gk
+    tr = world.transitions(h)
+    new_modal = tr.col_z * modal[0] + tr.col_v * modal[1] + tr.hold * g
     new = State(state.time + h, state.position.copy(), state.orientation.copy(), state.velocity.copy(),
                 state.angular_momentum.copy(), new_modal)
-    info = StepInfo(n_substeps=1, constraint_impulses=h * f)
-    targets.used += h * f
-    return new, None, None, info
+    return new, None, None, StepInfo(n_substeps=1, modal=True)
 
 
 def _settle(state: State) -> float:
