@@ -57,7 +57,7 @@ def _rest(sim: modaldef.Simulation, max_steps: int = 4000, tol: float = 1e-10) -
     prev = None
     for _ in range(max_steps // 5):
         sim.step(5)
-        z = sim.state.x[0].copy()
+        z = sim.modal_state()[0]
         if prev is not None and np.abs(z - prev).max() <= tol * np.abs(z).max():
             return
         prev = z

@@ -147,8 +147,21 @@ async def _watch(viewer, url, seconds: float):
     return viewer.frames_sent - f0, n, sim
 
 
+def _warm_compiled_kernels():
+    """Load and compile the sound's numba kernel once (the live viewer synthesizes sound): LLVM's
+    one-time memory (about 100 MiB) is not the server's to grow, so it precedes the baseline."""
+    from modaldef.runtime.oscillators import transition
+    from modaldef.sound import ModalSound
+
+    lam, gam = np.array([4e6]), np.array([1.0])
+    snd = ModalSound(lam, gam, np.ones(1), rate=22050)
+    x0, x1 = np.zeros((2, 1)), np.array([[1e-6], [0.0]])
+    snd.feed(transition(lam, gam, 1e-3), x0, x1, 0.0, 1e-3)
+
+
 def test_twenty_rough_clients_leave_the_server_serving_and_clean(blob_model):
     proc = psutil.Process()
+    _warm_compiled_kernels()
     gc.collect()
     threads0, rss0 = threading.active_count(), proc.memory_info().rss
     c = ViewerController.from_model(blob_model)

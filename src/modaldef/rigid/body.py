@@ -209,9 +209,11 @@ class Body:
 
 
 def make_body(model: ModalModel, *, name: str = "", damping=None, friction: float = 0.5,
-              extra_points: np.ndarray | None = None, inertial_loads: bool = False, warp: bool = False) -> Body:
+              extra_points: np.ndarray | None = None, inertial_loads: bool = False, warp: bool = False,
+              hold_frame: bool = False) -> Body:
     """A :class:`Body` from a modal model: free when the model has no fixed nodes, anchored when
-    it has some.
+    it has some (or hold_frame: a free model whose frame is held where it is placed, so that only
+    its elastic modes move, as Simulation shows a free model).
 
     damping: Rayleigh (alpha_K, alpha_M), default the model's; extra_points (n_extra, 3) body-frame
     points (relative to the centre of mass) that constraints attach to, embedded in the model's
@@ -221,7 +223,7 @@ def make_body(model: ModalModel, *, name: str = "", damping=None, friction: floa
     """
     from ..runtime.oscillators import rayleigh_gamma
 
-    anchored = not model.is_free
+    anchored = (not model.is_free) or bool(hold_frame)
 
     damp = model.damping if damping is None else np.asarray(damping, float)
     lam = np.maximum(np.asarray(model.eigenvalues, float), 0.0)

@@ -1,6 +1,7 @@
 """Mutable state of a set of hybrid bodies (structure of arrays), and the frozen set it belongs to."""
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,6 +66,11 @@ class BodySet:
     @property
     def n_bodies(self) -> int:
         return len(self.bodies)
+
+    @functools.cached_property
+    def all_anchored(self) -> bool:
+        """Every body anchored (an empty set too)."""
+        return bool(np.all(self.anchored)) if self.anchored is not None else False
 
     def modes_of(self, b: int) -> slice:
         """Slice of body b's modes in the concatenated modal vector."""

@@ -6,10 +6,12 @@
   position constraints (``modaldef.contact``, ``targets``) -> oscillators and rigid motion
   (``oscillators``, ``modaldef.rigid``) -> back-ups to the time of first contact;
   ``scenefile`` reads and checks scene files (TOML).
-- ``simulation``: :class:`Simulation`, the one-anchored-body case as a fast path (one step in
-  microseconds): forces -> constraints (``constraints``: the exact discrete manipulation
-  constraints through the low-rank modal factor) -> oscillators -> bookkeeping, with the
-  Scene's vocabulary and handles.
+- ``modal``: :class:`~modaldef.runtime.modal.ModalStage`, an anchored body's modes over a step
+  with its manipulation constraints in the exact discrete form (``constraints``: the low-rank
+  modal factor; linear or warped): the step of worlds of anchored bodies that nothing can touch.
+- ``simulation``: :class:`Simulation`, one model in motion: a Scene of that one body (anchored,
+  or a free model held by its frame), stepped by the same step function, with the vocabulary of
+  one body, snapshots and a float32 render path.
 - ``points`` names where forces act and constraints hold; ``forces`` the held-force handle and
   the modal loads of point forces and gravity.
 """

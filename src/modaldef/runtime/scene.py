@@ -22,7 +22,7 @@ from ..contact.rows import apply_impulse, linearize, responses, row_velocities
 from ..rigid.body import deformed_points, make_body
 from ..rigid.motion import Transitions, advance, kinetic_energy, modal_energy
 from ..rigid.state import make_body_set
-from .constraints import Constraint
+from .constraints import DEFAULT_RCOND, Constraint, ConstraintReport
 from .forces import HeldForce, point_vectors
 from .points import Points, as_points
 from .step import World, can_touch, external_forces, step
@@ -119,7 +119,7 @@ class Scene:
         for b, m in zip(spec["body"], models):
             q = quat.normalize(np.array(b["orientation"], float))
             p = np.array(b["position"], float)
-            if not m.is_free:
+            if not m.is_free or b.get("hold_frame"):
                 if any(b["velocity"]) or any(b["angular_velocity"]):
                     raise OptionError(f"{b['_where']}: the body is anchored (its model has fixed nodes), so "
                                       "it cannot have a 'velocity' or 'angular_velocity'; remove them")
@@ -142,7 +142,8 @@ class Scene:
                 m = _without_modes(m)
             bodies.append(make_body(m, name=b["name"], damping=b["damping"], friction=b["friction"],
                                     extra_points=np.array(extra[i]) if extra[i] else None,
-                                    inertial_loads=spec["inertial_loads"], warp=b.get("warp", False)))
+                                    inertial_loads=spec["inertial_loads"], warp=b.get("warp", False),
+                                    hold_frame=b.get("hold_frame", False)))
         self.bodies = make_body_set(bodies)
         grounds = [Ground(np.array(g["point"]), np.array(g["normal"]) / np.linalg.norm(g["normal"]),
                           g["friction"]) for g in spec["ground"]]
@@ -168,12 +169,18 @@ class Scene:
         self._geom = geometry(self.bodies, self.collision, self.state)
         self._raw = detect(self.bodies, self.collision, self._geom, margin)
         self._check_start(tol, where)
+        # every body anchored and nothing to touch or join: the step is modal (step.modal_step)
+        self._modal = bool(np.all(self.bodies.anchored)) and not can_touch(self.world) and self.world.joint_rows is None
         self.info = None
         self.n_steps = 0
         self._held: list[HeldForce] = []      # hold_force() handles
+        self._held_cache: dict = {}           # their constant modal forces on linear anchored bodies
+        self._load_version = 0                # counts changes of the held loads
+
         self._once = None                     # apply_force() loads of the next step: (F, tau, g)
         self._constraints: list[Constraint] = []
         self._stages: dict = {}               # body -> (key, its ModalStage, R) (_modal_stages)
+        self.constraint_rcond = DEFAULT_RCOND     # the constraint pseudoinverse's truncation (relative)
         self._point_sets: dict = {}
         self._modal_params: dict = {}         # set_modal_parameters() per body
         self._loads_for_acc = None            # the last step's loads with its acceleration-constraint forces
@@ -214,7 +221,7 @@ class Scene:
         bodies = []
         for m, extra in zip(models, per_body):
             b = {"model": m}
-            if m.is_free and "position" not in extra:
+            if m.is_free and not extra.get("hold_frame") and "position" not in extra:
                 b["position"] = [float(v) for v in m.center_of_mass]
             b.update(extra)
             bodies.append(b)
@@ -381,6 +388,9 @@ class Scene:
         """Advance n steps of dt; returns the last StepInfo."""
         if int(n) != n or n < 0:
             raise OptionError(f"step(n) needs an integer n >= 0, got {n!r}")
+        if self._quiet():                 # modes only: no matrices to keep BLAS threads off
+            self._advance(int(n))
+            return self.info
         with self._blas():
             self._advance(int(n))
         return self.info
@@ -397,6 +407,9 @@ class Scene:
         return self.info
 
     def _advance(self, n: int):
+        if n > 0 and self._quiet():
+            self._modal_run(n)
+            return
         for _ in range(n):
             t1 = self.state.time + self.world.dt
             x0 = None if self.sound is None else (self.state.modal.copy(), self.state.time, id(self.bodies))
@@ -410,16 +423,19 @@ class Scene:
             acc = [c for c in self._constraints if c.kind == "acceleration"] if stages is None else []
             if acc:
                 loads = self._acceleration_forces(acc, loads)
-            targets = PositionTargets(pos, self.state.time, t1) if pos else None
+            # the general step's position targets (not needed where the stages meet them and no
+            # force bound can send the step there)
+            needed = stages is None or any(np.isfinite(c.max_force) for c in self._constraints)
+            targets = PositionTargets(pos, self.state.time, t1) if pos and needed else None
             self.state, self._geom, self._raw, self.info = step(self.world, self.state, self._geom, self._raw,
                                                                 loads, targets, stages)
-            if self.info.modal:
+            if self.info.modal and stages is not None:
                 for b, stage, k, R in stages:
                     for c in stage.constraints:
                         c._impulse = self.world.dt * (stage.force(c) @ R.T)
                 for c in pos:
-                    c._start = c._goal.copy()
-                    c._last_target = c._target.copy()
+                    c._start = c._goal
+                    c._last_target = c._target
             else:
                 if targets is not None:
                     for c, sl in targets.slices():
@@ -436,7 +452,22 @@ class Scene:
 
     def _modal_world(self) -> bool:
         """Every body anchored and nothing to touch or join: the world's step is modal (step.modal_step)."""
-        return bool(np.all(self.bodies.anchored)) and not can_touch(self.world) and self.world.joint_rows is None
+        return self._modal
+
+    def _quiet(self) -> bool:
+        """A modal world whose steps change nothing but the modes under constant loads: no
+        constraints, scripts, one-step loads or sound, and no warped body under loads (those
+        are pulled back at the current shape)."""
+        if not self._modal or self._constraints or self._once is not None or self.sound is not None:
+            return False
+        if any(h.active for h, _, _ in self._scripted):
+            return False
+        return not (self.bodies.warped and (self._held or np.any(self.world.gravity)))
+
+    def _modal_run(self, n: int) -> None:
+        """n steps of a quiet modal world (see _quiet): the world's step, n at a time."""
+        self.state, self._geom, self._raw, self.info = step(self.world, self.state, loads=self._loads(), n=n)
+        self.n_steps += n
 
     def _modal_stages(self) -> list:
         """[(b, ModalStage, k, R)] of the bodies with constraints, aimed at this step's targets:
@@ -461,12 +492,13 @@ class Scene:
                 stage.target_of = (lambda c, R=R, p=p: (c._goal - p) @ R if c.kind == "position" else c._target @ R)
                 for c in cons:
                     X, B, Th = self._rows_of(c._set)
-                    k3 = 3 * len(c._set)
-                    psi = B.reshape(k3, body.n_modes)
-                    rot = None if Th is None else Th.reshape(k3, body.n_modes)
-                    stage.add(c, psi, psi, rot, rot, X.reshape(-1) if c.kind == "position" else None)
+                    _, Bf, Thf = self._rows_of(c._force_set)
+                    n = body.n_modes
+                    stage.add(c, B.reshape(-1, n), Bf.reshape(-1, n), None if Th is None else Th.reshape(-1, n),
+                              None if Thf is None else Thf.reshape(-1, n), X.reshape(-1) if c.kind == "position" else None)
                 got = self._stages[b] = (key, stage, R)
             _, stage, R = got
+            stage.rcond = self.constraint_rcond
             k = self.modal_parameters(b)["n_active_modes"]
             stage.configure(body.eigenvalues, body.gamma, h, k)
             for c in cons:
@@ -674,6 +706,43 @@ class Scene:
         st.modal[1, self.bodies.modes_of(b)] += g
         self.state = st
 
+    def apply_modal_force(self, body: int, g) -> None:
+        """A modal force g (n_modes_b,) [N per unit modal mass] on body `body`'s modes, held over
+        the next step only."""
+        b = self._body(body)
+        self._add_load(b, (np.zeros(3), np.zeros(3), self._modal_vector(b, g, "g")))
+
+    def apply_modal_impulse(self, body: int, j) -> None:
+        """A modal impulse j (n_modes_b,): a jump of body `body`'s modal velocities, now."""
+        b = self._body(body)
+        j = self._modal_vector(b, j, "j")
+        if self.bodies.active is not None:
+            j = j * self.bodies.active[self.bodies.modes_of(b)]
+        st = self.state.copy()
+        st.modal[1, self.bodies.modes_of(b)] += j
+        self.state = st
+
+    def set_modal_state(self, body: int, z, zdot) -> None:
+        """Set body `body`'s modal coordinates and velocities, (n_modes_b,) each (modes switched
+        off by set_modal_parameters are kept at rest)."""
+        b = self._body(body)
+        st = self.state.copy()
+        s = self.bodies.modes_of(b)
+        for row, (name, v) in enumerate((("z", z), ("zdot", zdot))):
+            a = self._modal_vector(b, v, name)
+            st.modal[row, s] = a if self.bodies.active is None else a * self.bodies.active[s]
+        self.state = st
+        self._geom, self._raw = None, None
+        for stage in self._stages.values():
+            stage[1].solved = False
+
+    def _modal_vector(self, b: int, v, name: str) -> np.ndarray:
+        n = self.bodies.bodies[b].n_modes
+        a = np.asarray(v, dtype=float)
+        if a.shape != (n,) or not np.all(np.isfinite(a)):
+            raise OptionError(f"{name} must be a finite ({n},) modal vector of body {b}, got shape {a.shape}")
+        return a
+
     def hold_force(self, body: int, points, forces, torque=None) -> HeldForce:
         """Hold forces (k, 3) [N] at points of `body` (None: a free body's centre of mass), plus an
         optional world torque (3,) [N m], on every step until the handle is released; each force
@@ -683,6 +752,7 @@ class Scene:
         h = HeldForce(self, ps.points if ps is not None else None, f)
         h.body, h._set, h.torque = b, ps, None if torque is None else np.asarray(torque, float).reshape(3)
         self._held.append(h)
+        self._loads_changed()
         return h
 
     @property
@@ -691,25 +761,50 @@ class Scene:
         return tuple(self._held)
 
     def _loads_changed(self) -> None:
-        """(HeldForce.set: held loads are taken at the current state at every step, nothing to redo.)"""
+        """(HeldForce.set) Held loads are taken at the current state at every step; the modal
+        forces of those on linear anchored bodies, which do not change with the state, are kept
+        until a load changes."""
+        self._held_cache.clear()
+        self._load_version += 1
 
     def _release_load(self, h: HeldForce) -> None:
         self._held = [o for o in self._held if o is not h]
+        self._loads_changed()
+
+    def _held_generalized(self, h: HeldForce):
+        """(F, tau, g) of held force h now: kept for a linear anchored body (constant), else computed."""
+        body = self.bodies.bodies[h.body]
+        if not body.anchored or body.warp:
+            return self._generalized(h.body, h._set, h.forces.reshape(-1, 3), h.torque)
+        key = (id(h), id(self.bodies))
+        got = self._held_cache.get(key)
+        if got is None:
+            got = self._held_cache[key] = self._generalized(h.body, h._set, h.forces.reshape(-1, 3), h.torque)
+        return got
 
     def _loads(self):
         """(F, tau, g) user loads of the next step (held + one-step), or None."""
         if not self._held and self._once is None:
             return None
+        if self._once is None and self._held_cache.get("all") is not None:
+            key, loads = self._held_cache["all"]          # only held loads, all of them constant
+            if key == (self._load_version, id(self.bodies)):
+                return loads
         B = self.n_bodies
         if self._once is not None:
             F, tau, g = (a.copy() for a in self._once)
         else:
             F, tau, g = np.zeros((B, 3)), np.zeros((B, 3)), np.zeros(self.state.modal.shape[1])
         for h in self._held:
-            f, t_, gg = self._generalized(h.body, h._set, h.forces.reshape(-1, 3), h.torque)
+            f, t_, gg = self._held_generalized(h)
             F[h.body] += f
             tau[h.body] += t_
             g[self.bodies.modes_of(h.body)] += gg
+        if self._once is None and all(self.bodies.bodies[h.body].anchored and not self.bodies.bodies[h.body].warp
+                                      for h in self._held):
+            for a in (F, tau, g):
+                a.setflags(write=False)
+            self._held_cache["all"] = ((self._load_version, id(self.bodies)), (F, tau, g))
         return F, tau, g
 
     # ---- manipulation constraints -------------------------------------------------------
@@ -748,11 +843,15 @@ class Scene:
             c.release()
 
     def _add_constraint(self, kind: str, ps: PointSet, force_points, target) -> Constraint:
+        phi = ps
         if force_points is not None and as_points(force_points).key != ps.points.key:
-            raise OptionError("in a scene the constraint forces act at the constrained points themselves "
-                              "(force_points is for Simulation)")
-        c = Constraint(self, kind, ps.points, ps.points, target)
-        c.body, c._set = ps.body, ps
+            if not self._modal_world():
+                raise OptionError("the constraint forces can act at other points (force_points) only in a "
+                                  "scene of anchored bodies with nothing to touch (no grounds, no colliding "
+                                  "pairs, no joints); here they act at the constrained points themselves")
+            phi = self._point_set(ps.body, force_points)
+        c = Constraint(self, kind, ps.points, phi.points, target)
+        c.body, c._set, c._force_set = ps.body, ps, phi
         # the largest force per point and axis [N]: far above any feasible drag, finite so that a
         # target inside an obstacle gives a capped pull, not forces without bound (runtime.targets)
         c.max_force = MAX_FORCE_G * 9.81 * float(self.bodies.mass[ps.body])
@@ -767,6 +866,12 @@ class Scene:
         self._constraints.append(c)
         return c
 
+    def constraint_report(self, body: int = 0) -> ConstraintReport | None:
+        """How the last step met body `body`'s constraints when its world is modal (anchored bodies
+        that nothing can touch: rank, rows, residual; runtime/constraints.py), else None."""
+        got = self._stages.get(self._body(body))
+        return None if got is None or self.info is None or not self.info.modal else got[1].report()
+
     def _move_constraint(self, c: Constraint, target) -> None:
         if not c.active:
             raise OptionError("this constraint was released; create a new one")
@@ -775,6 +880,8 @@ class Scene:
     def _release_constraint(self, c: Constraint) -> None:
         c.active = False
         self._constraints = [o for o in self._constraints if o is not c]
+        if not any(o.body == c.body for o in self._constraints):
+            self._stages.pop(c.body, None)           # nothing left to report for that body
 
     def _constraint_force(self, c: Constraint) -> np.ndarray:
         """(k, 3) [N] the constraint's force over the last step (its impulse / dt)."""

@@ -31,7 +31,7 @@ BODY = {
     "embed": False, "lattice": None, "max_tets": None, "tet_size": None,
     "position": [0.0, 0.0, 0.0], "orientation": [1.0, 0.0, 0.0, 0.0], "velocity": [0.0, 0.0, 0.0],
     "angular_velocity": [0.0, 0.0, 0.0], "friction": 0.5, "color": None, "fix_box": None, "material": None,
-    "warp": False,
+    "warp": False, "hold_frame": False,
 }
 JOINT = {"bodies": None, "point": None}
 PIN = {"body": None, "point": None, "release": None}
@@ -236,6 +236,9 @@ def check_scene(raw: dict, base_dir=".", where=None) -> dict:
             raise OptionError(f"{Wb('embed')} must be true or false")
         if not isinstance(bb["warp"], bool):
             raise OptionError(f"{Wb('warp')} must be true or false (modal warping of this body), got {bb['warp']!r}")
+        if not isinstance(bb["hold_frame"], bool):
+            raise OptionError(f"{Wb('hold_frame')} must be true or false (a free model's frame held where it is "
+                              f"placed), got {bb['hold_frame']!r}")
         for k in ("lattice", "max_tets"):
             if bb[k] is not None:
                 bb[k] = int(_num(bb[k], Wb(k), 1, integer=True))

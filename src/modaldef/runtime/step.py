@@ -39,6 +39,8 @@ from ..contact.rows import Rows, contact_rows, row_values
 from ..rigid import quaternion as quat
 from ..rigid.motion import Transitions, advance
 from ..rigid.state import BodySet, State
+from .modal import DENSE_MAX_MODES
+from .oscillators import advance as advance_modes
 from .targets import impulse_room
 
 
@@ -93,18 +95,37 @@ def external_forces(world: World, state: State, extra=None):
     g = np.zeros(state.modal.shape[1])
     if bodies.any_anchored:
         # an anchored body's frame takes no force; gravity deforms it instead (its modal load)
-        for b in np.nonzero(bodies.anchored)[0]:
-            F[b] = 0.0
+        F[bodies.anchored] = 0.0
+        g = g + _anchored_gravity(world, state)
+        for b in bodies.warped:        # warped: pulled back through the warp at the current shape
             body = bodies.bodies[b]
-            if body.n_modes:
+            if body.anchored and body.n_modes:
                 R = quat.to_matrix(state.orientation[b])
-                if body.warp:          # pulled back through the warp at the current shape
-                    g[bodies.modes_of(b)] = body.warped_gravity(state.modal[0, bodies.modes_of(b)], R.T @ world.gravity)
-                else:
-                    g[bodies.modes_of(b)] = body.gravity_basis @ (R.T @ world.gravity)
+                g[bodies.modes_of(b)] = body.warped_gravity(state.modal[0, bodies.modes_of(b)], R.T @ world.gravity)
     if extra is not None:
         F, tau, g = F + extra[0], tau + extra[1], g + extra[2]
     return F, tau, g
+
+
+def _anchored_gravity(world: World, state: State) -> np.ndarray:
+    """(n_modes_total,) gravity's modal load on the linear anchored bodies (zero elsewhere): constant,
+    as their frames never turn, so it is kept per body set and gravity (a read-only array)."""
+    bodies = world.bodies
+    cache = world.transitions.__dict__.setdefault("_gravity", {})
+    key = (id(bodies), world.gravity.tobytes())
+    steady = cache.get(key)
+    if steady is None:
+        steady = np.zeros(state.modal.shape[1])
+        for b in np.nonzero(bodies.anchored)[0]:
+            body = bodies.bodies[b]
+            if body.n_modes and not body.warp:
+                R = quat.to_matrix(state.orientation[b])
+                steady[bodies.modes_of(b)] = body.gravity_basis @ (R.T @ world.gravity)
+        steady.setflags(write=False)
+        if len(cache) > 4:
+            cache.clear()
+        cache[key] = steady
+    return steady
 
 
 def can_touch(world: World) -> bool:
@@ -129,7 +150,7 @@ def _equalities(world: World, targets, t: float) -> Rows | None:
 
 
 def step(world: World, state: State, geom=None, raw: Contacts | None = None, loads=None, targets=None,
-         stages=None):
+         stages=None, n: int = 1):
     """Advance `state` by world.dt.  geom/raw: the geometry and raw contacts of `state` if known
     (the previous step's end); loads: (F, tau, g) user loads held over the step; targets: the
     position constraints (an object with n_rows and rows_at(t) -> Rows from a body point to a
@@ -137,15 +158,22 @@ def step(world: World, state: State, geom=None, raw: Contacts | None = None, loa
     met at the end of every sub-step like joints, their impulse within dt max_force per row and
     recorded in StepInfo.constraint_impulses; stages: for a world of anchored bodies that
     nothing can touch, the bodies' constraints as ModalStages (see modal_step), which then meet
-    them (StepInfo.modal) unless a force bound binds (then targets are met as above).  Returns
-    (new state, its geometry, its raw contacts, StepInfo)."""
+    them (StepInfo.modal) unless a force bound binds (then targets are met as above).  n > 1: n
+    steps at once, for a world of anchored bodies that nothing can touch, with no constraints and
+    loads whose modal force does not change over them (modal_run).  Returns (new state, its
+    geometry, its raw contacts, StepInfo)."""
     bodies, cm, tr = world.bodies, world.collision, world.transitions
     touch = can_touch(world)
     if not touch and world.joint_rows is None:
-        if stages and bool(np.all(bodies.anchored)):
+        anchored = bodies.all_anchored
+        if stages and anchored:
             got = modal_step(world, state, loads, stages)
             if got is not None:
                 return got
+        if anchored and targets is None and not stages:
+            return modal_run(world, state, loads, n)
+        if n != 1:
+            raise ValueError("step(n > 1) is for anchored bodies with nothing to touch or meet")
         if targets is None:
             # nothing can touch anything: the forces and the closed-form motion are the whole step
             # (the collision geometry is left to whoever asks for it: None)
@@ -331,6 +359,40 @@ def modal_step(world: World, state: State, loads, stages):
     new_modal = tr.col_z * modal[0] + tr.col_v * modal[1] + tr.hold * g
     new = State(state.time + h, state.position.copy(), state.orientation.copy(), state.velocity.copy(),
                 state.angular_momentum.copy(), new_modal)
+    return new, None, None, StepInfo(n_substeps=1, modal=True)
+
+
+def modal_run(world: World, state: State, loads, n: int):
+    """n steps of a world of anchored bodies that nothing can touch or join, with no constraints:
+    the modes only (the frames stay), x <- A x + hold * g with the loads' modal force g taken at
+    the start and held (the caller's promise that it does not change over the n steps: no warped
+    body under loads), as one dense matrix-vector product a step up to DENSE_MAX_MODES modes
+    (the per-mode form beyond; the same map).  Returns (state, None, None, StepInfo(modal=True))."""
+    h = world.dt
+    tr = world.transitions(h)
+    # the modal load only (the frames take none): gravity's (kept per gravity for linear bodies;
+    # a warped body's is pulled back at its current shape), plus the user's
+    if world.bodies.warped:
+        g = external_forces(world, state, loads)[2]
+    else:
+        g = _anchored_gravity(world, state)
+        if loads is not None:
+            g = g + loads[2]
+    x = state.modal.copy()
+    N = x.shape[1]
+    if N and N <= DENSE_MAX_MODES:
+        cache = world.transitions.__dict__.setdefault("_blocks", {})
+        block = cache.get(h)
+        if block is None or block[0] is not tr:
+            block = cache[h] = (tr, tr.block(N))
+        xf, work, drive = x.reshape(-1), np.empty(x.size), (tr.hold * g).reshape(-1)
+        for _ in range(n):
+            np.dot(block[1], xf, out=work)
+            np.add(work, drive, out=xf)
+    elif N:
+        advance_modes(tr, x, n, tr.hold * g)
+    # the anchored frames never move: the new state shares them (nothing writes them in place)
+    new = State(state.time + n * h, state.position, state.orientation, state.velocity, state.angular_momentum, x)
     return new, None, None, StepInfo(n_substeps=1, modal=True)
 
 

@@ -24,6 +24,8 @@ from .controller import CLICK_TOOLS, DRAG_MODES, PIN_MODIFIER, YIELD, ViewerCont
 from .drawing import colormap, coloured_mesh_glb, tet_edges
 from .serving import ViserApp
 
+AUDIO_BACKLOG = 25          # audio chunks (about 1 s) that may wait for one page before it gets no more
+
 PALETTE = [(235, 150, 90), (90, 150, 235), (120, 200, 110), (230, 200, 80), (200, 110, 200), (90, 200, 200)]
 GROUND_COLOR = (205, 208, 212)
 GRAB_COLOR = (40, 200, 90)
@@ -221,7 +223,10 @@ class Viewer(ViserApp):
                 js = chunk_call(seq, rate, level(x, self.controller.volume))
                 seq += 1
                 for client in clients:
-                    self._send_js(client, js)
+                    # a page that does not read its messages (gone without closing, or stalled)
+                    # gets no more audio once a second of it waits: nothing piles up for it
+                    if len(client._websock_connection.get_message_buffer().message_from_id) <= AUDIO_BACKLOG:
+                        self._send_js(client, js)
                 self.audio_chunks_sent += 1
             except Exception as exc:  # a failing chunk must not end the sound for good
                 if self._stop.is_set() or self.server is None:
