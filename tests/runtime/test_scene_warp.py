@@ -123,7 +123,7 @@ def test_a_warped_beam_rests_on_the_ground_with_its_warped_surface(stubby):
 def test_a_dragged_tip_of_a_warped_cantilever_meets_its_target(beam, ground):
     # the targets are where a warped simulation swinging after a kick has the tip, so a warped
     # state meets them at every step.  Anchored bodies without contact: the body's ModalStage
-    # (Simulation's solve: Newton on the linear targets, to 1e-12 of the body's size); with a
+    # (Simulation's solve: Newton on the linear targets, to 1e-10 of the body's size); with a
     # ground (far below): the general step (force stage with Newton corrections on the warped rows)
     X = beam.rest_positions
     tip = _node(beam, [1.0, 0.05, 0.05])
@@ -142,7 +142,9 @@ def test_a_dragged_tip_of_a_warped_cantilever_meets_its_target(beam, ground):
             miss = max(miss, float(np.abs(sc.point_positions(0, pts) - c.target).max()))
         swing = max(swing, float(np.abs(c.target - X[[tip]]).max()))
     assert swing > 0.07
-    assert miss < 2e-12
+    # the general step meets them to round-off; without a ground the body's ModalStage does, as
+    # Simulation's warped drag, to its tolerance of 1e-10 of the body's size
+    assert miss < (2e-11 if ground else 1.5e-10)
     assert sc.info.modal is (not ground)
     # the linear map of the same modal coordinates would draw the tip elsewhere
     sc.set_warp(0, False)

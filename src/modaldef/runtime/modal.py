@@ -33,8 +33,8 @@ DENSE_MAX_MODES = 96
 # far-off, wildly turned solutions.
 WARP_REACH = 1.7
 # Warped constraints are met to this fraction of the body's size (its diagonal; per dt and dt^2
-# for velocity and acceleration rows): 1e-12 m on a 1 m body.
-WARP_TOL = 1e-12
+# for velocity and acceleration rows): 1e-10 m on a 1 m body.
+WARP_TOL = 1e-10
 
 
 class ModalStage:

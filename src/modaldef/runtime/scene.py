@@ -90,12 +90,12 @@ class Scene:
     are linearized at the start of each (sub)step: contact is posed on that linearization and
     position constraints (pin, drag) are met in the warped shape by the step's Newton corrections
     on the warped row values, not exactly: a dragged tip of a warped anchored cantilever (1 m, 240
-    steps/s, tests/runtime/test_scene_warp.py) ends its steps within 1e-12 m of the step's goal on
-    a 7 cm swing, with a ground far below (the general step) within 1e-13 m; on a 27 cm swing
-    whose target starts at about 2 m/s the median miss is 4e-14 m and the worst 8e-10 m (the
-    first steps; the linear body: 2e-16 m).  Anchored bodies that nothing can touch meet their
-    constraints as Simulation does (runtime/modal.py: Newton on the linear targets to 1e-12 of the
-    body's size).  Uniform gravity on an
+    steps/s, tests/runtime/test_scene_warp.py) with a ground far below (the general step) ends its
+    steps within 1e-13 m of the step's goal on a 7 cm swing; on a 27 cm swing whose target starts
+    at about 2 m/s the median miss is 4e-14 m and the worst 8e-10 m (the first steps; the linear
+    body: 2e-16 m).  Anchored bodies that nothing can touch meet their constraints as Simulation
+    does (runtime/modal.py: Newton on the linear targets, to 1e-10 of the body's size: on the
+    7 cm swing a median miss of 1e-11 m, the worst 1e-10 m).  Uniform gravity on an
     anchored warped body is pulled back at the current shape every step; a free body's frame takes
     gravity as before (its elastic modes do not).  Acceleration constraints use J z'' and leave
     out the J' z' term of the warp's curvature.  The swept test's travel bounds (collision.sweep) use
@@ -486,6 +486,7 @@ class Scene:
             if got is None or got[0] != key:
                 stage = ModalStage(body.n_modes, body.size)
                 stage.warp = body.warp
+                stage._configured = None
                 R = quat.to_matrix(self.state.orientation[b])
                 p = self.state.position[b].copy()
                 # targets into the body's frame: positions relative to its centre of mass
@@ -499,8 +500,11 @@ class Scene:
                 got = self._stages[b] = (key, stage, R)
             _, stage, R = got
             stage.rcond = self.constraint_rcond
-            k = self.modal_parameters(b)["n_active_modes"]
-            stage.configure(body.eigenvalues, body.gamma, h, k)
+            p = self._modal_params.get(b)
+            k = body.n_modes if p is None else p["n_active_modes"]
+            if stage._configured != (h, k):            # its body (the key) is the same object
+                stage.configure(body.eigenvalues, body.gamma, h, k)
+                stage._configured = (h, k)
             for c in cons:
                 stage.retarget(c)
             out.append((b, stage, k, R))
@@ -655,17 +659,20 @@ class Scene:
         one force at the centre of mass), plus a world torque; the frame's part is zero when anchored."""
         st = self.state if state is None else state
         body = self.bodies.bodies[b]
+        g = np.zeros(body.n_modes)
+        if body.anchored:                   # the frame takes nothing: the modal part only
+            if ps is not None:
+                _, B = self._local(ps, st.modal[0, self.bodies.modes_of(b)])   # warped: B is J, g = J^T f
+                g = np.einsum("kcm,kc->m", B, vectors @ quat.to_matrix(st.orientation[b]))
+            return np.zeros(3), np.zeros(3), g
         F = vectors.sum(axis=0)
         tau = np.zeros(3) if torque is None else np.asarray(torque, float).copy()
-        g = np.zeros(body.n_modes)
         if ps is not None:
             pl, B = self._local(ps, st.modal[0, self.bodies.modes_of(b)])     # warped: B is J, g = J^T f
             R = quat.to_matrix(st.orientation[b])
             r = pl @ R.T
             tau += np.cross(r, vectors).sum(axis=0)
             g = np.einsum("kcm,kc->m", B, vectors @ R)
-        if body.anchored:
-            F, tau = np.zeros(3), np.zeros(3)
         return F, tau, g
 
     def _vectors(self, body, points, values, what):

@@ -97,7 +97,7 @@ def external_forces(world: World, state: State, extra=None):
         # an anchored body's frame takes no force; gravity deforms it instead (its modal load)
         F[bodies.anchored] = 0.0
         g = g + _anchored_gravity(world, state)
-        for b in bodies.warped:        # warped: pulled back through the warp at the current shape
+        for b in (bodies.warped if np.any(world.gravity) else ()):   # warped: pulled back at the current shape
             body = bodies.bodies[b]
             if body.anchored and body.n_modes:
                 R = quat.to_matrix(state.orientation[b])
@@ -105,6 +105,16 @@ def external_forces(world: World, state: State, extra=None):
     if extra is not None:
         F, tau, g = F + extra[0], tau + extra[1], g + extra[2]
     return F, tau, g
+
+
+def _modal_load(world: World, state: State, loads) -> np.ndarray:
+    """(n_modes_total,) the modal load of a world of anchored bodies (their frames take none):
+    gravity's (kept per gravity for linear bodies; a warped body's pulled back at its current
+    shape) plus the user's."""
+    if world.bodies.warped:
+        return external_forces(world, state, loads)[2]
+    g = _anchored_gravity(world, state)
+    return g.copy() if loads is None else g + loads[2]
 
 
 def _anchored_gravity(world: World, state: State) -> np.ndarray:
@@ -345,7 +355,7 @@ def modal_step(world: World, state: State, loads, stages):
     Returns (state, None, None, StepInfo(modal=True)), or None when a constraint's force would
     exceed its max_force (per point and world axis): the general step's bounded stages take over."""
     h = world.dt
-    _, _, g = external_forces(world, state, loads)
+    g = _modal_load(world, state, loads)
     modal = state.modal
     for b, stage, k, R in stages:
         s0 = int(world.bodies.mode_offsets[b])
@@ -357,8 +367,9 @@ def modal_step(world: World, state: State, loads, stages):
         g[sl] = gk
     tr = world.transitions(h)
     new_modal = tr.col_z * modal[0] + tr.col_v * modal[1] + tr.hold * g
-    new = State(state.time + h, state.position.copy(), state.orientation.copy(), state.velocity.copy(),
-                state.angular_momentum.copy(), new_modal)
+    # the anchored frames never move: the new state shares them (nothing writes them in place)
+    new = State(state.time + h, state.position, state.orientation, state.velocity, state.angular_momentum,
+                new_modal)
     return new, None, None, StepInfo(n_substeps=1, modal=True)
 
 
@@ -370,14 +381,7 @@ def modal_run(world: World, state: State, loads, n: int):
     (the per-mode form beyond; the same map).  Returns (state, None, None, StepInfo(modal=True))."""
     h = world.dt
     tr = world.transitions(h)
-    # the modal load only (the frames take none): gravity's (kept per gravity for linear bodies;
-    # a warped body's is pulled back at its current shape), plus the user's
-    if world.bodies.warped:
-        g = external_forces(world, state, loads)[2]
-    else:
-        g = _anchored_gravity(world, state)
-        if loads is not None:
-            g = g + loads[2]
+    g = _modal_load(world, state, loads)
     x = state.modal.copy()
     N = x.shape[1]
     if N and N <= DENSE_MAX_MODES:
