@@ -208,6 +208,7 @@ def run_warped(model, sim, t_render: float, far: np.ndarray, tip_load, repeats: 
     released: under it this thin plate bends by 0.8 m, beyond modal warping's range)."""
     from modaldef.runtime import Points
     from modaldef.runtime import warp as warp_module
+    from modaldef import _compiled
 
     rows = []
     compiled = warp_module.kernels() is not None
@@ -231,9 +232,9 @@ def run_warped(model, sim, t_render: float, far: np.ndarray, tip_load, repeats: 
     if compiled:                                   # the numpy maps in the same run (the fallback)
         t_np, t_nb = [], []
         for _ in range(repeats):
-            warp_module.KERNELS = "numpy"
+            _compiled.KERNELS = "numpy"
             t_np.append(median_time(sim.surface_positions, 10, 1))
-            warp_module.KERNELS = "numba"
+            _compiled.KERNELS = "numba"
             t_nb.append(median_time(sim.surface_positions, 10, 1))
         rows.append((f"  the same with the numpy maps (no numba; compiled in the same loop {np.median(t_nb) * 1e6:.0f} us)",
                      f"{np.median(t_np) * 1e6:.0f} us", "", None))
@@ -269,7 +270,7 @@ def run_warped(model, sim, t_render: float, far: np.ndarray, tip_load, repeats: 
     times_np = []
     for rep in range(2 * repeats if compiled else repeats):
         numpy_run = compiled and rep % 2 == 1        # interleaved: compiled, numpy, compiled, ...
-        warp_module.KERNELS = "numpy" if numpy_run or not compiled else "numba"
+        _compiled.KERNELS = "numpy" if numpy_run or not compiled else "numba"
         sim.reset()
         start = sim.point_positions(pts)
         h = sim.drag(pts, start)
@@ -279,7 +280,7 @@ def run_warped(model, sim, t_render: float, far: np.ndarray, tip_load, repeats: 
             h.move(start + circle[k])
             sim.step()
         (times_np if numpy_run else times).append((time.perf_counter() - t0) / 48)
-        warp_module.KERNELS = "numba"
+        _compiled.KERNELS = "numba"
         if numpy_run:
             h.release()
             continue

@@ -50,10 +50,11 @@ def trajectory(n_bodies: int, n_modes: int, steps: int, dt: float, seed: int = 0
 def cost(n_bodies: int, seconds: float, kernels: str, n_modes: int = 40, dt: float = 1e-3) -> float:
     """CPU seconds of ModalSound.feed per second of sound."""
     import modaldef.sound as S
+    from modaldef import _compiled
 
     steps = int(round(seconds / dt))
     lam, gam, tr, xs = trajectory(n_bodies, n_modes, steps, dt)
-    S.KERNELS = kernels
+    _compiled.KERNELS = kernels
     snd = S.ModalSound(lam, gam, np.ones(lam.size))
     snd.feed(tr, xs[0], xs[1], 0.0, dt)                   # compile / warm up outside the timing
     snd = S.ModalSound(lam, gam, np.ones(lam.size))
@@ -61,7 +62,7 @@ def cost(n_bodies: int, seconds: float, kernels: str, n_modes: int = 40, dt: flo
     for k in range(steps):
         snd.feed(tr, xs[k], xs[k + 1], k * dt, (k + 1) * dt)
     spent = time.process_time() - t0
-    S.KERNELS = "numba"
+    _compiled.KERNELS = "numba"
     assert len(snd.audio()) == int(round(seconds * snd.rate)) and np.abs(snd.audio()).max() > 0
     return spent / seconds
 

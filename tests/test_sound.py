@@ -59,7 +59,7 @@ def test_the_compiled_sample_loop_is_the_numpy_loop(ball, monkeypatch):
         pytest.skip("numba is not installed: only the numpy loop runs")
     runs = []
     for kind in ("numba", "numpy"):
-        monkeypatch.setattr(S, "KERNELS", kind)
+        monkeypatch.setattr(modaldef._compiled, "KERNELS", kind)
         sc = Scene.from_models([ball], dt=1e-3, gravity=[0, 0, 0])
         sc.enable_sound(listener=[0, 0, 1.0])
         sc.apply_impulse(0, sc.surface_point(0, [0.1, 0.0, 0.0]), [[-0.5, 0.0, 0.0]])

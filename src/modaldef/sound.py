@@ -22,33 +22,25 @@ precomputed with more modes sounds richer.
 """
 from __future__ import annotations
 
-import os
 import wave
 from pathlib import Path
 
 import numpy as np
 
+from . import _compiled
 from .errors import OptionError
 from .runtime.oscillators import transition
 
 AUDIO_RATE = 44100
-# "numba": the per-sample loop compiled (modaldef/_sound_kernels.py), "numpy" the reference loop;
-# MODALDEF_KERNELS=numpy in the environment picks it (as for the warp's kernels).
-KERNELS = os.environ.get("MODALDEF_KERNELS", "numba")
-_KERNEL = []
 
 
 def _resonate():
-    """The compiled sample loop, or None (numpy: KERNELS = "numpy" or numba missing)."""
-    if KERNELS != "numba":
-        return None
-    if not _KERNEL:
-        try:
-            from ._sound_kernels import resonate
-        except ImportError:
-            resonate = None
-        _KERNEL.append(resonate)
-    return _KERNEL[0]
+    """The compiled sample loop (modaldef/_sound_kernels.py), or None: the numpy loop
+    (modaldef._compiled has the switch)."""
+    k = _compiled.load("modaldef._sound_kernels")
+    return None if k is None else k.resonate
+
+
 AUDIBLE_HZ = (20.0, 20000.0)
 
 

@@ -89,7 +89,7 @@ def test_a_warped_drag_is_the_same_with_either_kernels(beam, monkeypatch):
         pytest.skip("numba is not installed: only the numpy maps run")
     runs = []
     for kind in ("numba", "numpy"):
-        monkeypatch.setattr(W, "KERNELS", kind)
+        monkeypatch.setattr(modaldef._compiled, "KERNELS", kind)
         sim = modaldef.Simulation(beam, dt=1e-3, warp=True)
         tip = Points.nodes([_tip(beam)])
         h = sim.drag(tip, sim.point_positions(tip))

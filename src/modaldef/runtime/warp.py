@@ -31,10 +31,10 @@ leading axes).  Derivatives are analytic (tests check them against complex-step 
 """
 from __future__ import annotations
 
-import os
-
 import numpy as np
 import scipy.sparse as sp
+
+from .. import _compiled
 
 # Below these |theta|^2 the coefficients use their Taylor series (the closed forms cancel
 # there): s, a, b below 1e-4 (closed forms keep ~1e-11 relative there, the 3-term series
@@ -90,24 +90,11 @@ def _series_derivatives(x):
 
 
 # ---- the point maps: compiled kernels where numba is there, numpy otherwise ---------------
-# "numba": runtime/_warp_kernels.py (one loop over points; compiled on first use and cached on
-# disk), falling back to "numpy" (the reference: tests compare the two) where numba is missing;
-# MODALDEF_KERNELS=numpy in the environment picks the numpy maps.
-KERNELS = os.environ.get("MODALDEF_KERNELS", "numba")
-_KERNEL_MODULE = []
-
-
+# runtime/_warp_kernels.py (one loop over points), or the numpy maps below (the reference: tests
+# compare the two); modaldef._compiled has the switch.
 def kernels():
-    """The compiled kernel module in use, or None (numpy): KERNELS = "numpy" or numba missing."""
-    if KERNELS != "numba":
-        return None
-    if not _KERNEL_MODULE:
-        try:
-            from . import _warp_kernels as k
-        except ImportError:                      # numba not installed: the numpy maps
-            k = None
-        _KERNEL_MODULE.append(k)
-    return _KERNEL_MODULE[0]
+    """The compiled kernel module in use, or None (the numpy maps)."""
+    return _compiled.load("modaldef.runtime._warp_kernels")
 
 
 def _points(*arrays):
