@@ -110,8 +110,6 @@ class Simulation:
             body["hold_frame"] = True
         self.scene = Scene.from_models([model], dt=_check_dt(dt), gravity=[0.0, 0.0, 0.0], body=[body],
                                        blas_threads=0)
-        self._gravity: np.ndarray | None = None
-        self._sound_listener = None
         # float32 render buffers (prepare_render)
         self._render_basis = self._render_rest = self._render_out = None
         self._render_warp_basis = None
@@ -295,7 +293,6 @@ class Simulation:
         """Uniform gravity (3,) [m/s^2] on every step (None removes it).  It deforms an anchored body;
         the elastic modes of a free body are M-orthogonal to it (its rigid motion is elsewhere)."""
         self.scene.set_gravity(acceleration)
-        self._gravity = None if acceleration is None else self.scene.gravity
 
     @property
     def gravity(self) -> np.ndarray:
