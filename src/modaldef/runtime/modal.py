@@ -20,6 +20,7 @@ from collections import OrderedDict
 
 import numpy as np
 
+from ..errors import OptionError
 from .constraints import DEFAULT_RCOND, FEASIBLE_TOL, KINDS, ConstraintFactor, ConstraintReport, factor_constraints, row_weight
 from .oscillators import advance, advance_dense, transition
 from .warp import warp, warp_jacobians, warp_tangent, warped_targets
@@ -35,6 +36,40 @@ WARP_REACH = 1.7
 # Warped constraints are met to this fraction of the body's size (its diagonal; per dt and dt^2
 # for velocity and acceleration rows): 1e-10 m on a 1 m body.
 WARP_TOL = 1e-10
+
+
+# ---- the modal parameters a user sets (Simulation, Scene.set_modal_parameters) ------------
+def check_dt(dt) -> float:
+    """dt [s] as a float, or an OptionError saying what is wrong."""
+    try:
+        dt = float(dt)
+    except (TypeError, ValueError):
+        raise OptionError(f"dt must be a number of seconds, got {dt!r}") from None
+    if not (np.isfinite(dt) and dt > 0):
+        raise OptionError(f"dt must be a finite positive number of seconds, got {dt}")
+    return dt
+
+
+def check_stiffness_scale(value) -> float:
+    """A stiffness scale s > 0 as a float, or an OptionError."""
+    try:
+        s = float(value)
+    except (TypeError, ValueError):
+        s = np.nan
+    if not (np.isfinite(s) and s > 0):
+        raise OptionError(f"stiffness_scale must be a finite number > 0, got {value!r}")
+    return s
+
+
+def check_damping(damping) -> tuple[float, float]:
+    """A Rayleigh pair (alpha_K, alpha_M) >= 0 as floats, or an OptionError."""
+    try:
+        ak, am = (float(v) for v in np.asarray(damping, dtype=float).reshape(-1))
+    except (TypeError, ValueError):
+        raise OptionError(f"damping must be a Rayleigh pair (alpha_K, alpha_M), got {damping!r}") from None
+    if not (np.isfinite(ak) and np.isfinite(am) and ak >= 0 and am >= 0):
+        raise OptionError(f"damping (alpha_K, alpha_M) must be finite and >= 0, got ({ak}, {am})")
+    return ak, am
 
 
 class ModalStage:

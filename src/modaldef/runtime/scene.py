@@ -24,6 +24,7 @@ from ..rigid.motion import Transitions, advance, kinetic_energy, modal_energy
 from ..rigid.state import make_body_set
 from .constraints import DEFAULT_RCOND, Constraint, ConstraintReport
 from .forces import HeldForce, point_vectors
+from .modal import check_damping, check_dt, check_stiffness_scale
 from .points import Points, as_points
 from .step import World, can_touch, external_forces, step
 from .targets import PointSet, PositionTargets, reachable_goal
@@ -270,9 +271,7 @@ class Scene:
     def dt(self, value) -> None:
         import dataclasses
 
-        from .simulation import _check_dt
-
-        self.world = dataclasses.replace(self.world, dt=_check_dt(value))
+        self.world = dataclasses.replace(self.world, dt=check_dt(value))
 
     @property
     def gravity(self) -> np.ndarray:
@@ -297,15 +296,14 @@ class Scene:
 
         from ..collision.sweep import sweep_bounds
         from .oscillators import rayleigh_gamma
-        from .simulation import _check_damping, _check_stiffness_scale
 
         b = self._body(body)
         p = self.modal_parameters(b)
         n = p.pop("n_modes")
         if damping is not None:
-            p["damping"] = _check_damping(damping)
+            p["damping"] = check_damping(damping)
         if stiffness_scale is not None:
-            p["stiffness_scale"] = _check_stiffness_scale(stiffness_scale)
+            p["stiffness_scale"] = check_stiffness_scale(stiffness_scale)
         if n_active_modes is not None:
             try:
                 k = int(n_active_modes)

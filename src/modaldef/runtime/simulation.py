@@ -27,6 +27,7 @@ import numpy as np
 from ..errors import OptionError
 from .constraints import Constraint, ConstraintReport
 from .forces import HeldForce
+from .modal import check_damping, check_dt, check_stiffness_scale
 from .oscillators import Transition, transition
 from .points import as_points
 from .warp import warp_render
@@ -49,36 +50,6 @@ class Snapshot:
     time: float
     z: np.ndarray
     zdot: np.ndarray
-
-
-def _check_dt(dt) -> float:
-    try:
-        dt = float(dt)
-    except (TypeError, ValueError):
-        raise OptionError(f"dt must be a number of seconds, got {dt!r}") from None
-    if not (np.isfinite(dt) and dt > 0):
-        raise OptionError(f"dt must be a finite positive number of seconds, got {dt}")
-    return dt
-
-
-def _check_stiffness_scale(value) -> float:
-    try:
-        s = float(value)
-    except (TypeError, ValueError):
-        s = np.nan
-    if not (np.isfinite(s) and s > 0):
-        raise OptionError(f"stiffness_scale must be a finite number > 0, got {value!r}")
-    return s
-
-
-def _check_damping(damping) -> tuple[float, float]:
-    try:
-        ak, am = (float(v) for v in np.asarray(damping, dtype=float).reshape(-1))
-    except (TypeError, ValueError):
-        raise OptionError(f"damping must be a Rayleigh pair (alpha_K, alpha_M), got {damping!r}") from None
-    if not (np.isfinite(ak) and np.isfinite(am) and ak >= 0 and am >= 0):
-        raise OptionError(f"damping (alpha_K, alpha_M) must be finite and >= 0, got ({ak}, {am})")
-    return ak, am
 
 
 class Simulation:
@@ -104,11 +75,11 @@ class Simulation:
         if not isinstance(warp, (bool, np.bool_)):
             raise OptionError(f"warp must be True or False, got {warp!r}")
         self.model = model
-        damping = _check_damping(model.damping if damping is None else damping)
+        damping = check_damping(model.damping if damping is None else damping)
         body = {"damping": list(damping), "warp": bool(warp), "position": [0.0, 0.0, 0.0]}
         if model.is_free:
             body["hold_frame"] = True
-        self.scene = Scene.from_models([model], dt=_check_dt(dt), gravity=[0.0, 0.0, 0.0], body=[body],
+        self.scene = Scene.from_models([model], dt=check_dt(dt), gravity=[0.0, 0.0, 0.0], body=[body],
                                        blas_threads=0)
         # float32 render buffers (prepare_render)
         self._render_basis = self._render_rest = self._render_out = None
@@ -146,7 +117,7 @@ class Simulation:
 
     @dt.setter
     def dt(self, value) -> None:
-        self.scene.dt = _check_dt(value)
+        self.scene.dt = check_dt(value)
 
     def _params(self) -> dict:
         return self.scene.modal_parameters(0)
@@ -158,7 +129,7 @@ class Simulation:
 
     @damping.setter
     def damping(self, value) -> None:
-        self.scene.set_modal_parameters(0, damping=_check_damping(value))
+        self.scene.set_modal_parameters(0, damping=check_damping(value))
 
     @property
     def stiffness_scale(self) -> float:
@@ -167,7 +138,7 @@ class Simulation:
 
     @stiffness_scale.setter
     def stiffness_scale(self, value) -> None:
-        self.scene.set_modal_parameters(0, stiffness_scale=_check_stiffness_scale(value))
+        self.scene.set_modal_parameters(0, stiffness_scale=check_stiffness_scale(value))
 
     @property
     def n_active_modes(self) -> int:
