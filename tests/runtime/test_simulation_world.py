@@ -123,3 +123,24 @@ def test_modal_inputs_force_points_and_the_report_work_in_a_placed_scene_body(be
     grounded = Scene.from_models([beam], dt=1e-3, ground=[{"point": [0, 0, -1.0]}])
     with pytest.raises(OptionError, match="force_points"):
         grounded.pin(0, tip, force_points=mid)
+
+
+def test_each_new_constraint_set_gets_its_own_stage(beam):
+    """Drags made and released one after another on different points (Python reuses the freed
+    handles' memory, so their ids repeat): every step meets the drag that is there now."""
+    import gc
+
+    sc = Scene.from_models([beam], dt=1e-3, gravity=[0, 0, 0])
+    X = beam.rest_positions
+    nodes = np.argsort(-X[:, 0])[:12]                      # points near the free end
+    for i, node in enumerate(nodes):
+        pts = Points.nodes([int(node)])
+        target = X[[node]] + [0.0, 0.0, 0.002 * (1 + i % 3)]
+        c = sc.drag(0, pts, target)
+        c.max_force = np.inf
+        sc.step()
+        np.testing.assert_allclose(sc.point_positions(0, pts), target, rtol=0, atol=1e-12)
+        c.release()
+        del c
+        gc.collect()
+        sc.step()

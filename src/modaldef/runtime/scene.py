@@ -479,9 +479,11 @@ class Scene:
         h = self.world.dt
         for b, cons in by_body.items():
             body = self.bodies.bodies[b]
-            key = (id(body), tuple(id(c) for c in cons))
+            # a stage is dropped whenever its body's constraint set changes (_add_constraint,
+            # _release_constraint): kept, it is for these constraints; the body may be a new one
+            # (set_modal_parameters, set_warp), which the key holds on to (ids are not enough)
             got = self._stages.get(b)
-            if got is None or got[0] != key:
+            if got is None or got[0] is not body:
                 stage = ModalStage(body.n_modes, body.size)
                 stage.warp = body.warp
                 stage._configured = None
@@ -495,7 +497,7 @@ class Scene:
                     n = body.n_modes
                     stage.add(c, B.reshape(-1, n), Bf.reshape(-1, n), None if Th is None else Th.reshape(-1, n),
                               None if Thf is None else Thf.reshape(-1, n), X.reshape(-1) if c.kind == "position" else None)
-                got = self._stages[b] = (key, stage, R)
+                got = self._stages[b] = (body, stage, R)
             _, stage, R = got
             stage.rcond = self.constraint_rcond
             p = self._modal_params.get(b)
@@ -869,6 +871,7 @@ class Scene:
             c._last_target = c._target.copy()
         c._impulse = np.zeros((len(ps), 3))
         self._constraints.append(c)
+        self._stages.pop(ps.body, None)              # its body's constraint set changed
         return c
 
     def constraint_report(self, body: int = 0) -> ConstraintReport | None:
@@ -885,8 +888,7 @@ class Scene:
     def _release_constraint(self, c: Constraint) -> None:
         c.active = False
         self._constraints = [o for o in self._constraints if o is not c]
-        if not any(o.body == c.body for o in self._constraints):
-            self._stages.pop(c.body, None)           # nothing left to report for that body
+        self._stages.pop(c.body, None)               # its body's constraint set changed
 
     def _constraint_force(self, c: Constraint) -> np.ndarray:
         """(k, 3) [N] the constraint's force over the last step (its impulse / dt)."""
