@@ -22,7 +22,7 @@ import numpy as np
 
 from ..errors import OptionError
 from .constraints import DEFAULT_RCOND, FEASIBLE_TOL, KINDS, ConstraintFactor, ConstraintReport, factor_constraints, row_weight
-from .oscillators import advance, advance_dense, transition
+from .oscillators import transition
 from .warp import warp, warp_jacobians, warp_tangent, warped_targets
 
 _TRANSITION_CACHE = 16    # transitions kept per stage (dt, damping, scale, active modes)
@@ -91,7 +91,7 @@ class ModalStage:
         self._system: dict | None = None
         self.solved = False
         self._tr_cache: OrderedDict = OrderedDict()
-        self.tr = self.block = None
+        self.tr = None
         self.k = self.n_modes
         # c's target (k, 3) in the body's frame: its own by default (Simulation); a scene gives
         # the step's goal turned into the body's frame
@@ -100,34 +100,24 @@ class ModalStage:
     # ---- the transition ------------------------------------------------------------------
     def configure(self, lam: np.ndarray, gamma: np.ndarray, dt: float, k: int):
         """Use the transition of the first k modes of eigenvalues lam and damping rates gamma (n,)
-        over dt (cached by its inputs) with its dense one-step matrix; the constraint system is
-        factored again for it when it changed.  Returns the transition."""
+        over dt (cached by its inputs); the constraint system is factored again for it when it
+        changed.  Returns the transition."""
         lam, gamma = np.asarray(lam, float)[:k], np.asarray(gamma, float)[:k]
         key = (float(dt), int(k), lam.tobytes(), gamma.tobytes())
         cached = self._tr_cache.get(key)
         if cached is None:
             tr = transition(lam, gamma, dt)
-            cached = (tr, tr.block(self.n_modes) if self.n_modes <= DENSE_MAX_MODES else None)
+            cached = tr
             self._tr_cache[key] = cached
             if len(self._tr_cache) > _TRANSITION_CACHE:
                 self._tr_cache.popitem(last=False)
         else:
             self._tr_cache.move_to_end(key)
-        if cached[0] is not self.tr:
-            self.tr, self.block = cached
+        if cached is not self.tr:
+            self.tr = cached
             self.k = int(k)
             self._system = None
         return self.tr
-
-    def oscillate(self, x_flat: np.ndarray, x_k: np.ndarray, drive: np.ndarray, forced: bool, reps: int,
-                  work_f: np.ndarray, work: np.ndarray) -> None:
-        """Advance the state reps steps in place with the drive (hold gain * force, (2, n), zero
-        beyond the active modes) held (forced: it is not all zero): x_flat (2 n,) the state as one
-        vector, x_k (2, k) its active modes (views of one array)."""
-        if self.block is not None:
-            advance_dense(self.block, x_flat, reps, drive.reshape(-1), work_f)
-        else:
-            advance(self.tr, x_k, reps, drive[:, :self.k] if forced else None, work)
 
     # ---- constraints ---------------------------------------------------------------------
     def add(self, c, psi: np.ndarray, phi: np.ndarray, rot: np.ndarray | None, phi_rot: np.ndarray | None,

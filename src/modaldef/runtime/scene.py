@@ -176,7 +176,6 @@ class Scene:
         self.n_steps = 0
         self._held: list[HeldForce] = []      # hold_force() handles
         self._held_cache: dict = {}           # their constant modal forces on linear anchored bodies
-        self._load_version = 0                # counts changes of the held loads
 
         self._once = None                     # apply_force() loads of the next step: (F, tau, g)
         self._constraints: list[Constraint] = []
@@ -324,6 +323,7 @@ class Scene:
             if q is not None:
                 active[self.bodies.modes_of(i)] = np.arange(bd.n_modes) < q["n_active_modes"]
         self.bodies = make_body_set(bodies, active)
+        self._loads_changed()                         # the held loads' kept modal forces are of the old bodies
         st = self.state.copy()
         st.modal[:, ~active] = 0.0                    # modes switched off start (and stay) at rest
         self.state = st
@@ -352,6 +352,7 @@ class Scene:
         if all(new is old for new, old in zip(bodies, self.bodies.bodies)):
             return
         self.bodies = make_body_set(bodies, self.bodies.active)
+        self._loads_changed()
         grounds = self.collision.grounds
         self.collision = collision_model(self.bodies, grounds, self.collision.body_pairs)
         self.world = dataclasses.replace(self.world, bodies=self.bodies, collision=self.collision)
@@ -772,7 +773,6 @@ class Scene:
         forces of those on linear anchored bodies, which do not change with the state, are kept
         until a load changes."""
         self._held_cache.clear()
-        self._load_version += 1
 
     def _release_load(self, h: HeldForce) -> None:
         self._held = [o for o in self._held if o is not h]
@@ -783,7 +783,7 @@ class Scene:
         body = self.bodies.bodies[h.body]
         if not body.anchored or body.warp:
             return self._generalized(h.body, h._set, h.forces.reshape(-1, 3), h.torque)
-        key = (id(h), id(self.bodies))
+        key = id(h)                                   # a held handle (alive while it is held)
         got = self._held_cache.get(key)
         if got is None:
             got = self._held_cache[key] = self._generalized(h.body, h._set, h.forces.reshape(-1, 3), h.torque)
@@ -794,9 +794,7 @@ class Scene:
         if not self._held and self._once is None:
             return None
         if self._once is None and self._held_cache.get("all") is not None:
-            key, loads = self._held_cache["all"]          # only held loads, all of them constant
-            if key == (self._load_version, id(self.bodies)):
-                return loads
+            return self._held_cache["all"]            # only held loads, all of them constant
         B = self.n_bodies
         if self._once is not None:
             F, tau, g = (a.copy() for a in self._once)
@@ -811,7 +809,7 @@ class Scene:
                                       for h in self._held):
             for a in (F, tau, g):
                 a.setflags(write=False)
-            self._held_cache["all"] = ((self._load_version, id(self.bodies)), (F, tau, g))
+            self._held_cache["all"] = (F, tau, g)
         return F, tau, g
 
     # ---- manipulation constraints -------------------------------------------------------

@@ -122,8 +122,9 @@ def _anchored_gravity(world: World, state: State) -> np.ndarray:
     as their frames never turn, so it is kept per body set and gravity (a read-only array)."""
     bodies = world.bodies
     cache = world.transitions.__dict__.setdefault("_gravity", {})
-    key = (id(bodies), world.gravity.tobytes())
-    steady = cache.get(key)
+    key = world.gravity.tobytes()
+    got = cache.get(key)
+    steady = got[1] if got is not None and got[0] is bodies else None     # the same body set, not its id
     if steady is None:
         steady = np.zeros(state.modal.shape[1])
         for b in np.nonzero(bodies.anchored)[0]:
@@ -134,7 +135,7 @@ def _anchored_gravity(world: World, state: State) -> np.ndarray:
         steady.setflags(write=False)
         if len(cache) > 4:
             cache.clear()
-        cache[key] = steady
+        cache[key] = (bodies, steady)
     return steady
 
 
